@@ -1,0 +1,61 @@
+"""``hungarian``: the thesis's greedy pool assignment by global matching.
+
+Whenever vehicles become free, all free vehicles are matched to the available
+tasks (unassigned, predecessor already assigned, and feasible for that
+vehicle) minimising the summed flight distance, with scipy's
+``linear_sum_assignment``. Matched vehicles are busy until the matched task
+ends; the earliest to finish is free next. When vehicles free up one at a time
+this is exactly nearest-neighbour.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from missions.allocators import register
+from missions.allocators.fleet_state import VehicleState, initial_states
+from missions.model import Mission, TaskSpec, distance
+from missions.plan import Assignment
+
+_INFEASIBLE = 1e12
+
+
+@register("hungarian")
+def hungarian(mission: Mission, *, seed: int = 0, time_limit_s: float | None = None) -> Assignment:
+    """Repeated global matching of free vehicles to available tasks."""
+    states = initial_states(mission)
+    specs = mission.task_specs()
+    end_s: dict[int, float] = {}
+    pending = list(range(len(specs)))
+    now = 0.0
+    while pending:
+        free = [s for s in states if s.free_at_s <= now + 1e-9]
+        available = [specs[i] for i in pending
+                     if specs[i].predecessor is None or specs[i].predecessor in end_s]
+        matched = _match(mission, free, available, end_s)
+        for state, spec in matched:
+            ready = end_s[spec.predecessor] if spec.predecessor is not None else 0.0
+            end_s[spec.index] = state.take(mission, spec, ready)
+            pending.remove(spec.index)
+        later = [s.free_at_s for s in states if s.free_at_s > now + 1e-9]
+        if not matched and not later:
+            break
+        if later and (not matched or not [s for s in states if s.free_at_s <= now + 1e-9]):
+            now = min(later)
+    return {s.vehicle.id: s.tasks for s in states}
+
+
+def _match(
+    mission: Mission, free: list[VehicleState], available: list[TaskSpec], end_s: dict[int, float]
+) -> list[tuple[VehicleState, TaskSpec]]:
+    if not free or not available:
+        return []
+    cost = np.full((len(free), len(available)), _INFEASIBLE)
+    for i, state in enumerate(free):
+        for j, spec in enumerate(available):
+            if state.can_take(spec):
+                cost[i, j] = distance(state.position, spec.position)
+    rows, cols = linear_sum_assignment(cost)
+    return [(free[i], available[j]) for i, j in zip(rows, cols, strict=True)
+            if cost[i, j] < _INFEASIBLE]
