@@ -113,6 +113,14 @@ class Mission(_Strict):
             raise ValueError(f"vehicle ids must be unique, got {ids}")
         return vehicles
 
+    @field_validator("targets")
+    @classmethod
+    def _unique_target_ids(cls, targets: list[Target]) -> list[Target]:
+        ids = [t.id for t in targets]
+        if len(set(ids)) != len(ids):
+            raise ValueError(f"target ids must be unique, got {ids}")
+        return targets
+
     @model_validator(mode="after")
     def _expand_and_check(self) -> Self:
         if self.waypoints:
@@ -125,7 +133,7 @@ class Mission(_Strict):
             raise ValueError("a mission needs at least one target or waypoint")
         ids = [t.id for t in self.targets]
         if len(set(ids)) != len(ids):
-            raise ValueError("target ids must be unique")
+            raise ValueError("target ids must be unique (a waypoint's id 'wpN' is taken)")
         offered = {c for v in self.vehicles for c, level in v.capabilities.items() if level > 0}
         for target in self.targets:
             for task in target.tasks:

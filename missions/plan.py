@@ -58,6 +58,10 @@ class Plan(BaseModel):
     unscheduled: list[str] = Field(default_factory=list)
     wall_time_s: float = 0.0
     metrics: dict[str, float | bool] = Field(default_factory=dict)
+    info: dict[str, float | int | str | bool] = Field(
+        default_factory=dict,
+        description="What the allocator reports about itself (e.g. a solver's bound, status).",
+    )
 
     def assignment(self) -> Assignment:
         """Vehicle id -> ordered task ids, as the allocator chose them."""

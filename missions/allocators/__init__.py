@@ -1,18 +1,23 @@
 """Allocators, registered by name behind one signature.
 
-An allocator is ``fn(mission, *, seed, time_limit_s) -> Assignment``; the
-registry wraps it so every caller gets a scheduled, scored :class:`Plan`::
+An allocator is ``fn(mission, *, seed, time_limit_s) -> Assignment`` (or an
+:class:`Allocation`, an assignment plus what the method reports about itself,
+such as an exact solver's bound); the registry wraps it so every caller gets a
+scheduled, scored :class:`Plan`::
 
     plan = allocate(mission, "hungarian", seed=0)
 
-The server, the command line and the benchmark all list methods with
-:func:`allocator_names` and run them with :func:`allocate`.
+``time_limit_s`` is a wall-clock budget [s] (``None``: the method's default);
+methods that search stop when it is spent. The server, the command line and
+the benchmark all list methods with :func:`allocator_names` and run them with
+:func:`allocate`.
 """
 
 from __future__ import annotations
 
 import time
 from collections.abc import Callable
+from dataclasses import dataclass, field
 from typing import Protocol
 
 from missions.metrics import score
@@ -20,11 +25,26 @@ from missions.model import Mission
 from missions.plan import Assignment, Plan, schedule
 
 
+@dataclass
+class Allocation:
+    """An assignment plus what the allocator reports (copied into ``Plan.info``)."""
+
+    assignment: Assignment
+    info: dict[str, float | int | str | bool] = field(default_factory=dict)
+
+
 class AllocatorFn(Protocol):
-    def __call__(self, mission: Mission, *, seed: int, time_limit_s: float | None) -> Assignment: ...
+    def __call__(
+        self, mission: Mission, *, seed: int, time_limit_s: float | None
+    ) -> Assignment | Allocation: ...
 
 
 _REGISTRY: dict[str, AllocatorFn] = {}
+
+_BUILTIN = (
+    "sequential", "hungarian", "random_assign", "round_robin", "ga", "pso", "mopso", "game",
+    "reference", "lns", "mtsp",
+)
 
 
 def register(name: str) -> Callable[[AllocatorFn], AllocatorFn]:
@@ -56,13 +76,23 @@ def allocate(
     if missing:
         raise ValueError(f"vehicles {missing} have no start position to plan from")
     started = time.perf_counter()
-    assignment = _REGISTRY[method](mission, seed=seed, time_limit_s=time_limit_s)
+    result = _REGISTRY[method](mission, seed=seed, time_limit_s=time_limit_s)
     wall = time.perf_counter() - started
-    plan = schedule(mission, assignment, method)
+    if not isinstance(result, Allocation):
+        result = Allocation(result)
+    plan = schedule(mission, result.assignment, method)
     plan.wall_time_s = wall
+    plan.info = dict(result.info)
     plan.metrics = score(mission, plan)
     return plan
 
 
 def _load_builtin() -> None:
-    from missions.allocators import hungarian, sequential  # noqa: F401
+    import importlib
+
+    for module in _BUILTIN:
+        try:
+            importlib.import_module(f"missions.allocators.{module}")
+        except ModuleNotFoundError as error:
+            if error.name != f"missions.allocators.{module}":
+                raise

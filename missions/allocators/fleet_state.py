@@ -26,7 +26,8 @@ class VehicleState:
         if self.travelled_m + distance(self.position, spec.position) > self.vehicle.max_range_m:
             return False
         if task.resource:
-            left = self.vehicle.resources.get(task.resource, 0.0) - self.used.get(task.resource, 0.0)
+            carried = self.vehicle.resources.get(task.resource, 0.0)
+            left = carried - self.used.get(task.resource, 0.0)
             if task.resource_use > left + 1e-9:
                 return False
         return True
@@ -39,7 +40,8 @@ class VehicleState:
         self.travelled_m += leg
         self.position = spec.position
         if spec.task.resource:
-            self.used[spec.task.resource] = self.used.get(spec.task.resource, 0.0) + spec.task.resource_use
+            name = spec.task.resource
+            self.used[name] = self.used.get(name, 0.0) + spec.task.resource_use
         self.tasks.append(spec.id)
         return self.free_at_s
 
