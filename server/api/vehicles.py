@@ -1,0 +1,30 @@
+"""``/vehicles``: the fleet as discovered over MAVLink, and the allocators on offer."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from fastapi import APIRouter
+
+from missions.allocators import allocator_names
+from server.api.deps import RegistryDep, SettingsDep
+
+router = APIRouter(tags=["vehicles"])
+
+
+@router.get("/vehicles")
+async def list_vehicles(registry: RegistryDep, settings: SettingsDep) -> list[dict[str, Any]]:
+    """Vehicles heard by heartbeat: id, mode, armed, position (ENU m), last seen."""
+    alive = {v.system_id for v in registry.alive(settings.vehicle_timeout_s)}
+    return [{**v.public(), "connected": k in alive} for k, v in sorted(registry.vehicles.items())]
+
+
+@router.get("/allocators")
+async def list_allocators() -> list[str]:
+    """Names accepted by ``POST /missions?method=``."""
+    return allocator_names()
+
+
+@router.get("/health")
+async def health() -> dict[str, str]:
+    return {"status": "ok"}

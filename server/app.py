@@ -1,0 +1,64 @@
+"""``create_app(settings)``: the FastAPI app; its lifespan owns the MAVLink link and the executor."""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager, suppress
+
+from fastapi import FastAPI
+
+from server.api import missions, vehicles
+from server.control import make_controller
+from server.mavlink.commands import Commander
+from server.mavlink.link import MavlinkLink
+from server.mavlink.vehicles import VehicleRegistry
+from server.service import MissionService
+from server.settings import Settings
+from server.storage import Store
+
+log = logging.getLogger(__name__)
+
+
+def create_app(settings: Settings | None = None) -> FastAPI:
+    """A fresh app; nothing is opened until its lifespan starts."""
+    settings = settings or Settings()
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        store = Store(settings.resolved_database_url())
+        interrupted = store.mark_interrupted()
+        if interrupted:
+            log.warning("%d mission(s) from a previous run marked interrupted", interrupted)
+        link = MavlinkLink(settings.system_id, settings.component_id)
+        registry = VehicleRegistry()
+        link.handlers.append(registry.handle)
+        await link.open(settings.mavlink)
+        commander = Commander(link, registry, settings.command_timeout_s, settings.command_retries)
+        service = MissionService(settings, store, registry, commander,
+                                 make_controller(settings.controller))
+        app.state.settings, app.state.registry, app.state.service = settings, registry, service
+        app.state.link = link
+        beat = asyncio.get_running_loop().create_task(_heartbeats(commander))
+        try:
+            yield
+        finally:
+            beat.cancel()
+            with suppress(asyncio.CancelledError):
+                await beat
+            await service.stop()
+            link.close()
+            store.close()
+
+    app = FastAPI(title="swarmlink", version="0.1.0", lifespan=lifespan,
+                  description="MAVLink swarm mission server: submit missions, watch them flown.")
+    app.include_router(missions.router, prefix="/api/v1")
+    app.include_router(vehicles.router, prefix="/api/v1")
+    return app
+
+
+async def _heartbeats(commander: Commander) -> None:
+    while True:
+        commander.heartbeat()
+        await asyncio.sleep(1.0)

@@ -1,0 +1,92 @@
+"""The ``swarmlink`` command line: the one composition root of the system.
+
+``serve`` runs the mission server, ``sitl`` runs a simulated fleet, ``up``
+runs both as separate processes and flies a mission end to end. The server's
+modules never import ``sitl``; only the ``sitl`` subcommand here does.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from server.logs import setup_logging
+
+EPILOG = """\
+examples:
+  swarmlink up                                  fly the bundled 6-vehicle waypoint mission
+  swarmlink up --mission missions/examples/heterogeneous_5x5.json --speedup 10
+  swarmlink sitl -n 4 --speedup 1               4 simulated vehicles for a ground station
+  swarmlink serve --mavlink udpin:0.0.0.0:14540 the server alone
+"""
+
+
+def _add_serve(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = sub.add_parser("serve", help="run the mission server (REST API + MAVLink)",
+                       description="Run the FastAPI mission server under uvicorn.")
+    p.add_argument("--config", type=Path, help="TOML settings file (see swarmlink.sample.toml)")
+    p.add_argument("--host", help="HTTP bind address (default 127.0.0.1)")
+    p.add_argument("--port", type=int, help="HTTP port (default 8765)")
+    p.add_argument("--mavlink", action="append",
+                   help="MAVLink connection string, repeatable (default udpin:0.0.0.0:14540)")
+    p.add_argument("--data-dir", type=Path, help="where the SQLite database lives (default ./data)")
+    p.add_argument("--database-url", help="SQLAlchemy URL instead of the SQLite file")
+    p.add_argument("--log-level", default="INFO")
+    p.add_argument("--log-style", choices=("plain", "json"), default="plain")
+    p.set_defaults(func=_serve)
+
+
+def _serve(args: argparse.Namespace) -> int:
+    import uvicorn
+
+    from server.app import create_app
+    from server.settings import load_settings
+
+    setup_logging(args.log_level, args.log_style)
+    settings = load_settings(args.config, host=args.host, port=args.port, mavlink=args.mavlink,
+                             data_dir=args.data_dir, database_url=args.database_url,
+                             log_style=args.log_style)
+    uvicorn.run(create_app(settings), host=settings.host, port=settings.port,
+                log_level=args.log_level.lower(), log_config=None)
+    return 0
+
+
+def _add_sitl(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = sub.add_parser("sitl", help="run a simulated fleet (PyBullet + MAVLink)", add_help=False,
+                       description="Run simulated vehicles; see `swarmlink sitl --help`.")
+    p.add_argument("rest", nargs=argparse.REMAINDER)
+    p.set_defaults(func=lambda a: _sitl(a.rest))
+
+
+def _sitl(argv: list[str]) -> int:
+    from sitl.cli import main as sitl_main
+
+    return sitl_main(argv)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="swarmlink", description="MAVLink swarm mission server with simulated vehicles.",
+        epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    from server.up import add_up
+
+    add_up(sub)
+    _add_serve(sub)
+    _add_sitl(sub)
+    try:
+        from missions.cli_commands import add_subcommands
+    except ImportError:
+        pass
+    else:
+        add_subcommands(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if argv[:1] == ["sitl"]:
+        return _sitl(argv[1:])
+    args = build_parser().parse_args(argv)
+    return int(args.func(args))

@@ -1,0 +1,1 @@
+"""Flying a planned mission: per-vehicle progress and the control-tick loop."""

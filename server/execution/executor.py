@@ -1,0 +1,229 @@
+"""The mission executor: arm, take off, fly each vehicle's plan, land.
+
+Control ticks are driven by telemetry: a tick runs whenever the fleet's
+vehicle clock has advanced by ``1 / control_hz`` since the previous one, so the
+same mission gives the same timings at any simulator speed-up. On each tick
+the controller is evaluated once for all flying vehicles and one velocity
+setpoint per vehicle is streamed. A task is done when its vehicle has held
+inside ``radius_m`` for the mission's hold time plus the task's duration,
+measured on the vehicle's clock, after the task's chain predecessor is done.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import math
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+from missions.model import Mission
+from server.control.base import Controller, FleetObservation
+from server.execution.progress import TERMINAL_PHASES, MissionProgress, VehicleProgress
+from server.mavlink.commands import Commander, CommandError
+from server.mavlink.vehicles import VehicleRegistry
+from server.settings import Settings
+
+log = logging.getLogger(__name__)
+
+EventSink = Callable[[MissionProgress, str, int | None, str | None, str], None]
+
+
+class Executor:
+    """Flies one mission at a time over MAVLink."""
+
+    def __init__(self, settings: Settings, registry: VehicleRegistry, commander: Commander,
+                 controller: Controller, on_event: EventSink) -> None:
+        self.settings = settings
+        self.registry = registry
+        self.commander = commander
+        self.controller = controller
+        self.on_event = on_event
+        self._pending: set[asyncio.Task[None]] = set()
+
+    async def fly(self, mission: Mission, progress: MissionProgress) -> None:
+        """Fly ``mission`` to the end (completed, failed or timed out), updating ``progress``."""
+        wall0 = time.monotonic()
+        progress.status = "running"
+        self._event(progress, "started", None, None, f"{len(progress.vehicles)} vehicles")
+        for v in progress.vehicles.values():
+            if v.phase == "preflight":
+                self._spawn(self._preflight(mission, progress, v))
+        last_tick = -math.inf
+        try:
+            while not progress.finished():
+                await self._wait_telemetry()
+                progress.wall_s = time.monotonic() - wall0
+                now = self._fleet_time(progress)
+                self._track(progress)
+                self._check_lost(progress)
+                if progress.start_s is None:
+                    progress.start_s = now
+                progress.time_s = now - progress.start_s
+                if progress.time_s > self.settings.mission_timeout_s:
+                    self._fail_remaining(progress, "mission timed out")
+                    break
+                if now - last_tick >= 1.0 / self.settings.control_hz - 1e-6:
+                    last_tick = now
+                    self._tick(mission, progress)
+        finally:
+            for task in list(self._pending):
+                task.cancel()
+            progress.wall_s = time.monotonic() - wall0
+        ok = progress.done == len(progress.tasks) and all(
+            v.phase in ("landed", "idle") for v in progress.vehicles.values())
+        progress.status = "completed" if ok else "failed"
+        self._event(progress, progress.status, None, None,
+                    f"{progress.done}/{len(progress.tasks)} tasks done")
+
+    # --- lifecycle of one vehicle -------------------------------------------------------
+
+    async def _preflight(self, mission: Mission, progress: MissionProgress, v: VehicleProgress) -> None:
+        sysid = v.vehicle_id
+        try:
+            await self.commander.set_rate(sysid, 32, self.settings.telemetry_hz)
+            await self.commander.set_mode(sysid, "GUIDED")
+            await self.commander.arm(sysid)
+            await self.commander.takeoff(sysid, mission.takeoff_alt_m)
+        except CommandError as exc:
+            self._vehicle_failed(progress, v, str(exc))
+            return
+        v.phase = "takeoff"
+        v.takeoff_s = self.registry.vehicles[sysid].time_s
+        self._event(progress, "takeoff", sysid, None, f"to {mission.takeoff_alt_m:.1f} m")
+
+    async def _land(self, progress: MissionProgress, v: VehicleProgress) -> None:
+        try:
+            await self.commander.land(v.vehicle_id)
+        except CommandError as exc:
+            self._vehicle_failed(progress, v, str(exc))
+
+    # --- the control tick ---------------------------------------------------------------
+
+    def _tick(self, mission: Mission, progress: MissionProgress) -> None:
+        for v in progress.vehicles.values():
+            self._advance_phase(mission, progress, v)
+        flying = [v for v in progress.vehicles.values() if v.phase == "flying"]
+        if not flying:
+            return
+        states = [self.registry.vehicles[v.vehicle_id] for v in flying]
+        obs = FleetObservation(
+            positions=np.array([s.position for s in states]),
+            velocities=np.array([s.velocity for s in states]),
+            targets=np.array([progress.tasks[v.current_task].position for v in flying]),  # type: ignore[index]
+            max_speed_mps=np.array([v.cruise_speed_mps for v in flying]),
+        )
+        commands = self.controller.setpoints(obs)
+        for v, state, cmd in zip(flying, states, commands, strict=True):
+            self.commander.velocity(v.vehicle_id, state.time_s, (float(cmd[0]), float(cmd[1]), float(cmd[2])))
+
+    def _advance_phase(self, mission: Mission, progress: MissionProgress, v: VehicleProgress) -> None:
+        state = self.registry.vehicles.get(v.vehicle_id)
+        if state is None or state.position is None:
+            return
+        if v.phase == "takeoff" and state.position[2] >= 0.9 * mission.takeoff_alt_m:
+            v.phase = "flying"
+            self._start_task(progress, v, state.time_s)
+        elif v.phase == "flying":
+            self._update_task(mission, progress, v, state.position, state.time_s)
+        elif v.phase == "landing" and not state.armed:
+            v.phase = "landed"
+            v.landed_s = state.time_s
+            self._event(progress, "landed", v.vehicle_id, None, "disarmed")
+
+    def _start_task(self, progress: MissionProgress, v: VehicleProgress, now: float) -> None:
+        task_id = v.current_task
+        if task_id is None:
+            v.phase = "landing"
+            self._event(progress, "landing", v.vehicle_id, None, "route finished")
+            self._spawn(self._land(progress, v))
+            return
+        progress.tasks[task_id].status = "active"
+        v.hold_since_s = None
+
+    def _update_task(self, mission: Mission, progress: MissionProgress, v: VehicleProgress,
+                     position: tuple[float, float, float], now: float) -> None:
+        task = progress.tasks[v.current_task]  # type: ignore[index]
+        inside = math.dist(position, task.position) <= mission.radius_m
+        if not inside:
+            v.hold_since_s = None
+            return
+        if task.reached_s is None:
+            task.reached_s = now
+            self._event(progress, "reached", v.vehicle_id, task.task_id, "")
+        if task.predecessor is not None and progress.tasks[task.predecessor].status != "done":
+            task.status = "waiting"
+            v.hold_since_s = None
+            return
+        task.status = "holding"
+        if v.hold_since_s is None:
+            v.hold_since_s = now
+        if now - v.hold_since_s >= task.service_s - 1e-6:
+            task.status = "done"
+            task.done_s = now
+            self._event(progress, "done", v.vehicle_id, task.task_id, f"held {task.service_s:.1f} s")
+            v.cursor += 1
+            self._start_task(progress, v, now)
+
+    # --- bookkeeping ----------------------------------------------------------------------
+
+    async def _wait_telemetry(self) -> None:
+        fresh = self.registry.fresh_position
+        try:
+            await asyncio.wait_for(fresh.wait(), timeout=0.25)
+        except TimeoutError:
+            pass
+        fresh.clear()
+
+    def _fleet_time(self, progress: MissionProgress) -> float:
+        times = [self.registry.vehicles[k].time_s for k in progress.vehicles if k in self.registry.vehicles]
+        return max(times, default=0.0)
+
+    def _track(self, progress: MissionProgress) -> None:
+        for v in progress.vehicles.values():
+            state = self.registry.vehicles.get(v.vehicle_id)
+            if state is not None and state.position is not None and v.phase in ("flying", "takeoff", "landing"):
+                v.add_track(state.position)
+
+    def _check_lost(self, progress: MissionProgress) -> None:
+        now = time.monotonic()
+        for v in progress.vehicles.values():
+            state = self.registry.vehicles.get(v.vehicle_id)
+            if v.phase in TERMINAL_PHASES or state is None:
+                continue
+            if now - state.last_seen > self.settings.vehicle_timeout_s:
+                v.phase = "lost"
+                self._fail_tasks(progress, v, "vehicle lost")
+                self._event(progress, "vehicle_lost", v.vehicle_id, None,
+                            f"no telemetry for {self.settings.vehicle_timeout_s:.0f} s")
+
+    def _vehicle_failed(self, progress: MissionProgress, v: VehicleProgress, why: str) -> None:
+        v.phase = "failed"
+        v.detail = why
+        self._fail_tasks(progress, v, why)
+        self._event(progress, "vehicle_failed", v.vehicle_id, None, why)
+
+    def _fail_tasks(self, progress: MissionProgress, v: VehicleProgress, why: str) -> None:
+        for task_id in v.route[v.cursor:]:
+            progress.tasks[task_id].status = "failed"
+
+    def _fail_remaining(self, progress: MissionProgress, why: str) -> None:
+        progress.detail = why
+        for v in progress.vehicles.values():
+            if v.phase not in TERMINAL_PHASES:
+                v.phase = "failed"
+                v.detail = why
+                self._fail_tasks(progress, v, why)
+
+    def _event(self, progress: MissionProgress, kind: str, vehicle_id: int | None,
+               task_id: str | None, detail: str) -> None:
+        log.info("mission %d t=%.1fs %s%s%s %s", progress.mission_id, progress.time_s, kind,
+                 f" vehicle {vehicle_id}" if vehicle_id else "", f" task {task_id}" if task_id else "", detail)
+        self.on_event(progress, kind, vehicle_id, task_id, detail)
+
+    def _spawn(self, coro: object) -> None:
+        task = asyncio.get_running_loop().create_task(coro)  # type: ignore[arg-type]
+        self._pending.add(task)
+        task.add_done_callback(self._pending.discard)

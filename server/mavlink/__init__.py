@@ -1,0 +1,1 @@
+"""The server's MAVLink side: UDP endpoints, routing by system id, vehicle state, commands."""

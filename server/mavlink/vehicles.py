@@ -1,0 +1,132 @@
+"""What the server knows about each vehicle: only what it heard over MAVLink.
+
+Positions are kept in mission ENU (converted once, in :mod:`missions.frames`);
+``time_s`` is the vehicle's own clock (``time_boot_ms``), which every control
+and task timing decision uses so results do not depend on the sim speed-up.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+from missions.frames import ned_to_enu
+from server.mavlink.link import Address
+
+log = logging.getLogger(__name__)
+
+COPTER_MODES = {0: "STABILIZE", 2: "ALT_HOLD", 3: "AUTO", 4: "GUIDED", 5: "LOITER",
+                6: "RTL", 9: "LAND"}
+MODE_NUMBERS = {name: number for number, name in COPTER_MODES.items()}
+_NOT_VEHICLES = {mavlink2.MAV_TYPE_GCS, mavlink2.MAV_TYPE_ONBOARD_CONTROLLER}
+
+
+@dataclass
+class VehicleState:
+    """Latest telemetry of one vehicle."""
+
+    system_id: int
+    address: Address
+    mode: str = "UNKNOWN"
+    armed: bool = False
+    position: tuple[float, float, float] | None = None
+    """Position [m; mission ENU]."""
+    velocity: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    """Velocity [m/s; ENU]."""
+    time_s: float = 0.0
+    """Vehicle clock of the latest position [s since its boot]."""
+    lat_deg: float | None = None
+    lon_deg: float | None = None
+    battery_pct: int | None = None
+    last_seen: float = field(default_factory=time.monotonic)
+    """Wall clock (monotonic) of the latest message [s]."""
+    position_seq: int = 0
+
+    def public(self) -> dict[str, object]:
+        """The JSON-friendly view served by the API."""
+        return {
+            "id": self.system_id, "mode": self.mode, "armed": self.armed,
+            "position": self.position, "velocity": self.velocity, "time_s": self.time_s,
+            "lat_deg": self.lat_deg, "lon_deg": self.lon_deg, "battery_pct": self.battery_pct,
+            "last_seen_s_ago": round(time.monotonic() - self.last_seen, 3),
+        }
+
+
+Predicate = Callable[[mavlink2.MAVLink_message], bool]
+
+
+class VehicleRegistry:
+    """Vehicles discovered by heartbeat, updated through a message-type dispatch table."""
+
+    def __init__(self) -> None:
+        self.vehicles: dict[int, VehicleState] = {}
+        self.fresh_position = asyncio.Event()
+        """Set on every LOCAL_POSITION_NED; the executor clears it."""
+        self._waiters: list[tuple[int, Predicate, asyncio.Future[mavlink2.MAVLink_message]]] = []
+        self._table: dict[str, Callable[[VehicleState, mavlink2.MAVLink_message], None]] = {
+            "HEARTBEAT": self._heartbeat,
+            "LOCAL_POSITION_NED": self._local_position,
+            "GLOBAL_POSITION_INT": self._global_position,
+            "SYS_STATUS": self._sys_status,
+        }
+
+    def handle(self, msg: mavlink2.MAVLink_message, addr: Address) -> None:
+        """Update state from one message and wake whoever waits for it."""
+        sysid = msg.get_srcSystem()
+        if msg.get_srcComponent() != mavlink2.MAV_COMP_ID_AUTOPILOT1:
+            return
+        state = self.vehicles.get(sysid)
+        if state is None:
+            if msg.get_type() != "HEARTBEAT" or msg.type in _NOT_VEHICLES:
+                return
+            state = self.vehicles[sysid] = VehicleState(system_id=sysid, address=addr)
+            log.info("vehicle %d discovered at %s:%d", sysid, *addr)
+        state.last_seen = time.monotonic()
+        state.address = addr
+        handler = self._table.get(msg.get_type())
+        if handler is not None:
+            handler(state, msg)
+        self._resolve_waiters(sysid, msg)
+
+    def alive(self, timeout_s: float) -> list[VehicleState]:
+        """Vehicles heard from within ``timeout_s`` of wall time."""
+        now = time.monotonic()
+        return [v for _, v in sorted(self.vehicles.items()) if now - v.last_seen <= timeout_s]
+
+    async def expect(self, sysid: int, predicate: Predicate, timeout_s: float) -> mavlink2.MAVLink_message:
+        """Wait (bounded) for a message from ``sysid`` matching ``predicate``."""
+        future: asyncio.Future[mavlink2.MAVLink_message] = asyncio.get_running_loop().create_future()
+        entry = (sysid, predicate, future)
+        self._waiters.append(entry)
+        try:
+            return await asyncio.wait_for(future, timeout_s)
+        finally:
+            self._waiters.remove(entry)
+
+    def _resolve_waiters(self, sysid: int, msg: mavlink2.MAVLink_message) -> None:
+        for want, predicate, future in self._waiters:
+            if want == sysid and not future.done() and predicate(msg):
+                future.set_result(msg)
+
+    def _heartbeat(self, state: VehicleState, msg: mavlink2.MAVLink_message) -> None:
+        state.armed = bool(msg.base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED)
+        state.mode = COPTER_MODES.get(msg.custom_mode, f"MODE_{msg.custom_mode}")
+
+    def _local_position(self, state: VehicleState, msg: mavlink2.MAVLink_message) -> None:
+        state.position = ned_to_enu((msg.x, msg.y, msg.z))
+        state.velocity = ned_to_enu((msg.vx, msg.vy, msg.vz))
+        state.time_s = msg.time_boot_ms / 1000.0
+        state.position_seq += 1
+        self.fresh_position.set()
+
+    def _global_position(self, state: VehicleState, msg: mavlink2.MAVLink_message) -> None:
+        state.lat_deg = msg.lat / 1e7
+        state.lon_deg = msg.lon / 1e7
+
+    def _sys_status(self, state: VehicleState, msg: mavlink2.MAVLink_message) -> None:
+        state.battery_pct = msg.battery_remaining if msg.battery_remaining >= 0 else None

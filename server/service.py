@@ -1,0 +1,129 @@
+"""Mission service: validate against the live fleet, plan, store, fly, record.
+
+The API calls only this. A submission is checked (bounds, connected vehicles,
+allocator), planned and stored in one step; anything that fails before the
+store commits leaves nothing behind.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+from typing import Any
+
+from missions.allocators import allocate, allocator_names
+from missions.model import Mission
+from server.control.base import Controller
+from server.execution.executor import Executor
+from server.execution.progress import MissionProgress
+from server.mavlink.commands import Commander
+from server.mavlink.vehicles import VehicleRegistry
+from server.settings import Settings
+from server.storage import Store
+
+log = logging.getLogger(__name__)
+
+
+class SubmissionError(Exception):
+    """A submission that cannot be accepted; ``status`` is the HTTP code to answer with."""
+
+    def __init__(self, status: int, message: str, loc: list[str | int] | None = None) -> None:
+        super().__init__(message)
+        self.status = status
+        self.message = message
+        self.loc = loc or []
+
+
+class MissionService:
+    """Owns the live missions and the one executor that flies them."""
+
+    def __init__(self, settings: Settings, store: Store, registry: VehicleRegistry,
+                 commander: Commander, controller: Controller) -> None:
+        self.settings = settings
+        self.store = store
+        self.registry = registry
+        self.executor = Executor(settings, registry, commander, controller, self.record_event)
+        self.live: dict[int, MissionProgress] = {}
+        self._flying: asyncio.Task[None] | None = None
+
+    def check_bounds(self, mission: Mission) -> None:
+        """Reject targets outside the configured flight area (422, naming the target)."""
+        s = self.settings
+        for i, target in enumerate(mission.targets):
+            x, y, z = target.position
+            if abs(x) > s.bound_horizontal_m or abs(y) > s.bound_horizontal_m:
+                raise SubmissionError(422, f"target {target.id!r} at ({x}, {y}) is outside the "
+                                      f"±{s.bound_horizontal_m:g} m flight area",
+                                      ["body", "targets", i, "position"])
+            if not s.bound_alt_min_m <= z <= s.bound_alt_max_m:
+                raise SubmissionError(422, f"target {target.id!r} altitude {z} m is outside "
+                                      f"[{s.bound_alt_min_m:g}, {s.bound_alt_max_m:g}] m",
+                                      ["body", "targets", i, "position"])
+
+    def submit(self, mission: Mission, method: str | None, seed: int) -> tuple[int, dict[str, Any]]:
+        """Plan and store ``mission``, then start flying it; returns (id, plan JSON)."""
+        method = method or self.settings.default_allocator
+        if method not in allocator_names():
+            raise SubmissionError(422, f"unknown allocator {method!r}; known: {', '.join(allocator_names())}",
+                                  ["query", "method"])
+        self.check_bounds(mission)
+        if self._flying is not None and not self._flying.done():
+            raise SubmissionError(409, "a mission is already flying; wait for it to finish")
+        alive = {v.system_id: v for v in self.registry.alive(self.settings.vehicle_timeout_s)}
+        if not alive:
+            raise SubmissionError(409, "no vehicle is connected")
+        missing = [v.id for v in mission.vehicles if v.id not in alive or alive[v.id].position is None]
+        if missing:
+            raise SubmissionError(409, f"vehicles {missing} are not connected "
+                                  f"(connected: {sorted(alive) or 'none'})")
+        planned = mission.with_positions({k: s.position for k, s in alive.items() if s.position})
+        plan = allocate(planned, method, seed=seed)
+        mission_id = self.store.add_mission(
+            mission.name, method, mission.model_dump(mode="json"), plan.model_dump(mode="json"), {})
+        progress = MissionProgress.from_plan(mission_id, planned, plan)
+        self.live[mission_id] = progress
+        self.store.update(mission_id, progress=progress.snapshot())
+        self._flying = asyncio.get_running_loop().create_task(self._fly(planned, progress))
+        return mission_id, plan.model_dump(mode="json")
+
+    async def _fly(self, mission: Mission, progress: MissionProgress) -> None:
+        try:
+            await self.executor.fly(mission, progress)
+        except asyncio.CancelledError:
+            progress.status = "interrupted"
+            raise
+        except Exception as exc:
+            log.exception("mission %d failed", progress.mission_id)
+            progress.status = "failed"
+            progress.detail = f"internal error: {exc}"
+        finally:
+            self.store.update(progress.mission_id, status=progress.status,
+                              progress=progress.snapshot(), results=progress.results())
+
+    def record_event(self, progress: MissionProgress, kind: str, vehicle_id: int | None,
+                     task_id: str | None, detail: str) -> None:
+        """Executor callback: persist the event and the progress snapshot."""
+        self.store.add_event(progress.mission_id, progress.time_s, kind, vehicle_id, task_id, detail)
+        self.store.update(progress.mission_id, status=progress.status, progress=progress.snapshot())
+
+    def view(self, mission_id: int) -> dict[str, Any] | None:
+        """A mission as the API serves it: stored record, with live progress if flying."""
+        row = self.store.mission(mission_id)
+        if row is None:
+            return None
+        live = self.live.get(mission_id)
+        progress = live.snapshot() if live is not None else row.progress
+        status = live.status if live is not None else row.status
+        return {"id": row.id, "name": row.name, "status": status, "method": row.method,
+                "plan": row.plan, "progress": progress,
+                "results": live.results() if live is not None and live.finished() else row.results,
+                "created_at": row.created_at.isoformat()}
+
+    async def stop(self) -> None:
+        """Cancel a mission in flight (server shutdown); it is stored as interrupted."""
+        if self._flying is not None and not self._flying.done():
+            self._flying.cancel()
+            try:
+                await self._flying
+            except asyncio.CancelledError:
+                pass

@@ -1,0 +1,174 @@
+"""``swarmlink up``: a local SITL fleet and the server as separate processes, one mission flown.
+
+Both children talk real UDP MAVLink on loopback; this process talks to the
+server over HTTP only, like any client. Children are stopped on success, on
+failure and on Ctrl-C, so nothing is left behind.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import subprocess
+import sys
+import tempfile
+import time
+from contextlib import ExitStack
+from pathlib import Path
+from typing import Any
+
+import httpx
+from tqdm import tqdm
+
+import missions
+from missions.model import Mission
+
+log = logging.getLogger(__name__)
+EXAMPLES = Path(missions.__file__).resolve().parent / "examples"
+DEFAULT_MISSION = EXAMPLES / "waypoints_6x20.json"
+
+
+def add_up(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = sub.add_parser(
+        "up", help="start a local SITL fleet and the server, fly a mission, print results",
+        description="Start N simulated vehicles and the mission server as separate processes, "
+                    "submit a mission over HTTP, follow it with a progress bar and print a "
+                    "results table. Exit status 0 when every task was completed.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--mission", type=Path, default=DEFAULT_MISSION, help="mission JSON file")
+    p.add_argument("-n", "--vehicles", type=int, default=None,
+                   help="vehicles to simulate (default: as many as the mission names)")
+    p.add_argument("--speedup", type=float, default=5.0, help="simulation speed-up over real time")
+    p.add_argument("--method", default="hungarian", help="allocator (see `swarmlink allocators`)")
+    p.add_argument("--seed", type=int, default=0, help="allocator seed")
+    p.add_argument("--model", choices=("quad", "nano"), default="quad", help="vehicle model")
+    p.add_argument("--http-port", type=int, default=8765, help="server HTTP port")
+    p.add_argument("--mavlink-port", type=int, default=14540, help="server MAVLink UDP port")
+    p.add_argument("--gcs-port", type=int, default=14550,
+                   help="UDP port every vehicle also streams to (QGroundControl / MAVProxy)")
+    p.add_argument("--base-port", type=int, default=14580,
+                   help="vehicle k binds UDP base-port + k")
+    p.add_argument("--data-dir", type=Path, default=None,
+                   help="server data directory (default: a fresh temporary one)")
+    p.add_argument("--timeout", type=float, default=600.0, help="give up after this wall time [s]")
+    p.set_defaults(func=run_up)
+
+
+def run_up(args: argparse.Namespace) -> int:
+    """Fly one mission end to end; returns the process exit code."""
+    try:
+        mission = Mission.model_validate(json.loads(args.mission.read_text()))
+    except (OSError, ValueError) as exc:
+        print(f"error: cannot load mission {args.mission}: {exc}", file=sys.stderr)
+        return 2
+    n = args.vehicles or max(v.id for v in mission.vehicles)
+    if n < max(v.id for v in mission.vehicles):
+        print(f"error: mission names vehicle {max(v.id for v in mission.vehicles)} "
+              f"but only {n} would be simulated", file=sys.stderr)
+        return 2
+    with ExitStack() as stack:
+        data_dir = args.data_dir or Path(stack.enter_context(tempfile.TemporaryDirectory()))
+        data_dir.mkdir(parents=True, exist_ok=True)
+        try:
+            _start_children(stack, args, n, data_dir)
+            return _fly(args, mission, n, data_dir)
+        except KeyboardInterrupt:
+            print("\ninterrupted: stopping the fleet and the server", file=sys.stderr)
+            return 130
+        except RuntimeError as exc:
+            print(f"error: {exc} (logs in {data_dir})", file=sys.stderr)
+            return 1
+    return 1
+
+
+def _start_children(stack: ExitStack, args: argparse.Namespace, n: int, data_dir: Path) -> None:
+    py = sys.executable
+    sitl_cmd = [py, "-m", "sitl", "-n", str(n), "--speedup", str(args.speedup), "--model", args.model,
+                "--base-port", str(args.base_port), "--out", f"127.0.0.1:{args.mavlink_port}",
+                "--out", f"127.0.0.1:{args.gcs_port}"]
+    server_cmd = [py, "-m", "server", "serve", "--port", str(args.http_port),
+                  "--mavlink", f"udpin:127.0.0.1:{args.mavlink_port}", "--data-dir", str(data_dir)]
+    for name, cmd in (("server", server_cmd), ("sitl", sitl_cmd)):
+        logfile = stack.enter_context((data_dir / f"{name}.log").open("w"))
+        proc = subprocess.Popen(cmd, stdout=logfile, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+        stack.callback(_stop, proc, name)
+        print(f"started {name} (pid {proc.pid}), log {data_dir / (name + '.log')}", file=sys.stderr)
+
+
+def _stop(proc: subprocess.Popen[bytes], name: str) -> None:
+    if proc.poll() is None:
+        proc.terminate()
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(timeout=5)
+
+
+def _fly(args: argparse.Namespace, mission: Mission, n: int, data_dir: Path) -> int:
+    base = f"http://127.0.0.1:{args.http_port}/api/v1"
+    deadline = time.monotonic() + args.timeout
+    with httpx.Client(base_url=base, timeout=10.0) as client:
+        _wait_for(lambda: client.get("/health").status_code == 200, 60, "the server to answer")
+        _wait_for(lambda: _connected(client) >= n, 60, f"{n} vehicles to connect")
+        reply = client.post("/missions", params={"method": args.method, "seed": args.seed},
+                            json=mission.model_dump(mode="json", exclude_none=True))
+        if reply.status_code != 201:
+            raise RuntimeError(f"mission rejected ({reply.status_code}): {reply.text}")
+        mission_id = reply.json()["id"]
+        view = _follow(client, mission_id, deadline)
+    print(format_results(view))
+    return 0 if view["status"] == "completed" else 1
+
+
+def _connected(client: httpx.Client) -> int:
+    vehicles = client.get("/vehicles").json()
+    return sum(1 for v in vehicles if v["connected"] and v["position"] is not None)
+
+
+def _wait_for(check: Any, timeout_s: float, what: str) -> None:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        try:
+            if check():
+                return
+        except httpx.HTTPError:
+            pass
+        time.sleep(0.2)
+    raise RuntimeError(f"timed out after {timeout_s:.0f} s waiting for {what}")
+
+
+def _follow(client: httpx.Client, mission_id: int, deadline: float) -> dict[str, Any]:
+    view = client.get(f"/missions/{mission_id}").json()
+    total = view["progress"]["tasks_total"]
+    with tqdm(total=total, desc=f"mission {mission_id}", unit="task", file=sys.stderr) as bar:
+        while True:
+            view = client.get(f"/missions/{mission_id}").json()
+            p = view["progress"]
+            bar.n = p["tasks_done"]
+            speedup = p["time_s"] / p["wall_s"] if p.get("wall_s") else 0.0
+            bar.set_postfix_str(f"t={p['time_s']:.1f}s x{speedup:.1f} {view['status']}")
+            if view["status"] not in ("planned", "running"):
+                return view
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"mission {mission_id} still {view['status']} at the time limit")
+            time.sleep(0.5)
+
+
+def format_results(view: dict[str, Any]) -> str:
+    """The results table printed at the end of ``swarmlink up``."""
+    results = view.get("results") or {}
+    rows = results.get("vehicles", [])
+    lines = [f"mission {view['id']} ({view['name']}, {view['method']}): {view['status']}",
+             f"{'vehicle':>7}  {'tasks':>7}  {'distance m':>10}  {'flight s':>8}  state"]
+    for r in rows:
+        flight = f"{r['flight_time_s']:.1f}" if r["flight_time_s"] is not None else "-"
+        lines.append(f"{r['vehicle_id']:>7}  {r['tasks_done']:>3}/{r['tasks_assigned']:<3}  "
+                     f"{r['distance_m']:>10.1f}  {flight:>8}  {r['phase']}")
+    total = sum(r["distance_m"] for r in rows)
+    lines.append(f"{'all':>7}  {results.get('tasks_done', 0):>3}/{results.get('tasks_total', 0):<3}  "
+                 f"{total:>10.1f}  {results.get('mission_time_s', 0):>8.1f}  "
+                 f"(mission time {results.get('mission_time_s', 0):.1f} s, "
+                 f"wall {results.get('wall_time_s', 0):.1f} s)")
+    return "\n".join(lines)

@@ -1,0 +1,128 @@
+"""A loopback MAVLink vehicle for server tests: point-mass kinematics, ArduCopter-like replies.
+
+It stands in for the SITL where physics is beside the point of a test. Fault
+knobs: ``drop_share`` drops that share of outgoing packets, ``silent`` stops
+all output (a lost vehicle), ``refuse_arm`` answers arming with DENIED.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+import socket
+import threading
+import time
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+GUIDED, LAND = 4, 9
+
+
+class FakeVehicle(threading.Thread):
+    """One vehicle on its own UDP socket, streaming to ``server`` (host, port)."""
+
+    def __init__(self, sysid: int, server: tuple[str, int], start_enu: tuple[float, float, float],
+                 time_scale: float = 10.0, seed: int = 0) -> None:
+        super().__init__(daemon=True)
+        self.sysid = sysid
+        self.server = server
+        self.pos = list(start_enu)
+        self.vel = [0.0, 0.0, 0.0]
+        self.cmd_vel = [0.0, 0.0, 0.0]
+        self.mode, self.armed, self.phase = 0, False, "ground"
+        self.takeoff_alt = 0.0
+        self.time_scale = time_scale
+        self.sim_s = 0.0
+        self.drop_share, self.silent, self.refuse_arm = 0.0, False, False
+        self.received: list[str] = []
+        self.rng = random.Random(seed)
+        self.mav = mavlink2.MAVLink(None, srcSystem=sysid, srcComponent=1)
+        self.parser = mavlink2.MAVLink(None)
+        self.parser.robust_parsing = True
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.settimeout(0.005)
+        self._halt = threading.Event()
+
+    def stop(self) -> None:
+        self._halt.set()
+        self.join(timeout=2)
+        self.sock.close()
+
+    def run(self) -> None:
+        dt, next_hb, next_pos = 0.01, 0.0, 0.0
+        while not self._halt.is_set():
+            self._poll()
+            self._step(dt)
+            if self.sim_s >= next_hb:
+                next_hb += 1.0
+                self._heartbeat()
+            if self.sim_s >= next_pos:
+                next_pos += 0.05
+                self._position()
+            self.sim_s += dt
+            time.sleep(dt / self.time_scale)
+
+    def _send(self, msg: mavlink2.MAVLink_message) -> None:
+        if self.silent or self.rng.random() < self.drop_share:
+            return
+        self.sock.sendto(msg.pack(self.mav), self.server)
+        self.mav.seq = (self.mav.seq + 1) % 256
+
+    def _heartbeat(self) -> None:
+        base = mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (
+            mavlink2.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0)
+        self._send(self.mav.heartbeat_encode(mavlink2.MAV_TYPE_QUADROTOR,
+                                             mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA, base, self.mode, 4))
+
+    def _position(self) -> None:
+        e, n, u = self.pos
+        ve, vn, vu = self.vel
+        self._send(self.mav.local_position_ned_encode(int(self.sim_s * 1000), n, e, -u, vn, ve, -vu))
+
+    def _poll(self) -> None:
+        try:
+            data, _ = self.sock.recvfrom(4096)
+        except (TimeoutError, OSError):
+            return
+        for msg in self.parser.parse_buffer(data) or []:
+            kind = msg.get_type()
+            self.received.append(kind)
+            if kind == "COMMAND_LONG" and msg.target_system == self.sysid:
+                self._command(msg)
+            elif kind == "SET_POSITION_TARGET_LOCAL_NED" and msg.target_system == self.sysid:
+                if self.mode == GUIDED and self.phase == "air":
+                    self.cmd_vel = [msg.vy, msg.vx, -msg.vz]
+
+    def _command(self, msg: mavlink2.MAVLink_message) -> None:
+        ok, result = True, mavlink2.MAV_RESULT_ACCEPTED
+        if msg.command == mavlink2.MAV_CMD_DO_SET_MODE:
+            self.mode = int(msg.param2)
+        elif msg.command == mavlink2.MAV_CMD_COMPONENT_ARM_DISARM:
+            ok = not self.refuse_arm
+            self.armed = ok and msg.param1 == 1
+        elif msg.command == mavlink2.MAV_CMD_NAV_TAKEOFF:
+            ok = self.armed and self.mode == GUIDED
+            if ok:
+                self.phase, self.takeoff_alt = "takeoff", msg.param7
+        elif msg.command == mavlink2.MAV_CMD_NAV_LAND:
+            self.mode, self.phase = LAND, "landing"
+        if not ok:
+            result = mavlink2.MAV_RESULT_DENIED
+        self._send(self.mav.command_ack_encode(msg.command, result, 0, 0, 0, 0))
+
+    def _step(self, dt: float) -> None:
+        if self.phase == "takeoff":
+            self.vel = [0.0, 0.0, 2.0]
+            if self.pos[2] >= self.takeoff_alt:
+                self.phase, self.vel = "air", [0.0, 0.0, 0.0]
+        elif self.phase == "air":
+            self.vel = [v + (c - v) * min(1.0, 4 * dt) for v, c in zip(self.vel, self.cmd_vel, strict=True)]
+        elif self.phase == "landing":
+            self.vel = [0.0, 0.0, -1.5]
+            if self.pos[2] <= 0.0:
+                self.pos[2], self.vel, self.phase, self.armed = 0.0, [0.0, 0.0, 0.0], "ground", False
+        self.pos = [p + v * dt for p, v in zip(self.pos, self.vel, strict=True)]
+
+    def distance_to(self, point: tuple[float, float, float]) -> float:
+        return math.dist(self.pos, point)
