@@ -1,0 +1,44 @@
+"""The spine, end to end: SITL and server as real processes, the example mission over HTTP."""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import httpx
+import pytest
+
+import missions
+
+EXAMPLE = Path(missions.__file__).parent / "examples" / "waypoints_6x20.json"
+
+
+@pytest.mark.slow
+def test_example_waypoint_mission_flown_end_to_end(stack) -> None:
+    mission = json.loads(EXAMPLE.read_text())
+    with httpx.Client(base_url=stack.base, timeout=10) as client:
+        stack.wait_ready(client)
+        reply = client.post("/missions", json=mission)
+        assert reply.status_code == 201, reply.text
+        mission_id = reply.json()["id"]
+        deadline = time.monotonic() + 240
+        view = client.get(f"/missions/{mission_id}").json()
+        while view["status"] in ("planned", "running") and time.monotonic() < deadline:
+            time.sleep(0.5)
+            view = client.get(f"/missions/{mission_id}").json()
+        assert view["status"] == "completed", (view["progress"], stack.logs())
+        tasks = view["progress"]["tasks"]
+        assert len(tasks) == 20 and all(t["status"] == "done" for t in tasks.values())
+        assert all(r["phase"] == "landed" for r in view["results"]["vehicles"] if r["tasks_assigned"])
+        time.sleep(1.0)
+        fleet = client.get("/vehicles").json()
+    assert {v["id"] for v in fleet} == set(range(1, 7))
+    assert not any(v["armed"] for v in fleet)
+    assert all(v["position"][2] < 0.5 for v in fleet)
+    assert stack.gcs.heartbeats >= set(range(1, 7))
+    radius = mission["radius_m"]
+    for route in view["plan"]["routes"]:
+        for task in route["tasks"]:
+            seen = stack.gcs.closest(route["vehicle_id"], tuple(task["position"]))
+            assert seen <= radius, (route["vehicle_id"], task["task_id"], seen)
