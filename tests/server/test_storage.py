@@ -1,0 +1,24 @@
+"""Nothing a client submitted is lost when the server restarts."""
+
+from pathlib import Path
+
+from server.storage import Store
+
+
+def test_missions_survive_restart_and_flying_ones_are_marked_interrupted(tmp_path: Path) -> None:
+    url = f"sqlite:///{tmp_path / 'db.sqlite'}"
+    store = Store(url)
+    done = store.add_mission("a", "hungarian", {"name": "a"}, {"routes": []}, {})
+    store.update(done, status="completed", results={"tasks_done": 3})
+    flying = store.add_mission("b", "sequential", {"name": "b"}, {"routes": []}, {})
+    store.update(flying, status="running")
+    store.add_event(flying, 1.5, "takeoff", 1, None, "to 10 m")
+    store.close()
+
+    again = Store(url)
+    assert again.mark_interrupted() == 1
+    assert again.mission(done).status == "completed"
+    assert again.mission(done).results == {"tasks_done": 3}
+    assert again.mission(flying).status == "interrupted"
+    assert [e.kind for e in again.events(flying)] == ["takeoff"]
+    assert again.mission(flying).submitted == {"name": "b"}
