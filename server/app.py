@@ -1,4 +1,7 @@
-"""``create_app(settings)``: the FastAPI app; its lifespan owns the MAVLink link and the executor."""
+"""``create_app(settings)``: the FastAPI app.
+
+Its lifespan owns the MAVLink link, the store and the executor; nothing is built at import.
+"""
 
 from __future__ import annotations
 
@@ -36,8 +39,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         link.handlers.append(registry.handle)
         await link.open(settings.mavlink)
         commander = Commander(link, registry, settings.command_timeout_s, settings.command_retries)
-        service = MissionService(settings, store, registry, commander,
-                                 make_controller(settings.controller))
+        service = MissionService(
+            settings, store, registry, commander, make_controller(settings.controller)
+        )
         app.state.settings, app.state.registry, app.state.service = settings, registry, service
         app.state.link = link
         beat = asyncio.get_running_loop().create_task(_heartbeats(commander))
@@ -51,8 +55,12 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             link.close()
             store.close()
 
-    app = FastAPI(title="swarmlink", version="0.1.0", lifespan=lifespan,
-                  description="MAVLink swarm mission server: submit missions, watch them flown.")
+    app = FastAPI(
+        title="swarmlink",
+        version="0.1.0",
+        lifespan=lifespan,
+        description="MAVLink swarm mission server: submit missions, watch them flown.",
+    )
     app.include_router(missions.router, prefix="/api/v1")
     app.include_router(vehicles.router, prefix="/api/v1")
     return app

@@ -23,13 +23,19 @@ examples:
 
 
 def _add_serve(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
-    p = sub.add_parser("serve", help="run the mission server (REST API + MAVLink)",
-                       description="Run the FastAPI mission server under uvicorn.")
+    p = sub.add_parser(
+        "serve",
+        help="run the mission server (REST API + MAVLink)",
+        description="Run the FastAPI mission server under uvicorn.",
+    )
     p.add_argument("--config", type=Path, help="TOML settings file (see swarmlink.sample.toml)")
     p.add_argument("--host", help="HTTP bind address (default 127.0.0.1)")
     p.add_argument("--port", type=int, help="HTTP port (default 8765)")
-    p.add_argument("--mavlink", action="append",
-                   help="MAVLink connection string, repeatable (default udpin:0.0.0.0:14540)")
+    p.add_argument(
+        "--mavlink",
+        action="append",
+        help="MAVLink connection string, repeatable (default udpin:0.0.0.0:14540)",
+    )
     p.add_argument("--data-dir", type=Path, help="where the SQLite database lives (default ./data)")
     p.add_argument("--database-url", help="SQLAlchemy URL instead of the SQLite file")
     p.add_argument("--log-level", default="INFO")
@@ -44,17 +50,32 @@ def _serve(args: argparse.Namespace) -> int:
     from server.settings import load_settings
 
     setup_logging(args.log_level, args.log_style)
-    settings = load_settings(args.config, host=args.host, port=args.port, mavlink=args.mavlink,
-                             data_dir=args.data_dir, database_url=args.database_url,
-                             log_style=args.log_style)
-    uvicorn.run(create_app(settings), host=settings.host, port=settings.port,
-                log_level=args.log_level.lower(), log_config=None)
+    settings = load_settings(
+        args.config,
+        host=args.host,
+        port=args.port,
+        mavlink=args.mavlink,
+        data_dir=args.data_dir,
+        database_url=args.database_url,
+        log_style=args.log_style,
+    )
+    uvicorn.run(
+        create_app(settings),
+        host=settings.host,
+        port=settings.port,
+        log_level=args.log_level.lower(),
+        log_config=None,
+    )
     return 0
 
 
 def _add_sitl(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
-    p = sub.add_parser("sitl", help="run a simulated fleet (PyBullet + MAVLink)", add_help=False,
-                       description="Run simulated vehicles; see `swarmlink sitl --help`.")
+    p = sub.add_parser(
+        "sitl",
+        help="run a simulated fleet (PyBullet + MAVLink)",
+        add_help=False,
+        description="Run simulated vehicles; see `swarmlink sitl --help`.",
+    )
     p.add_argument("rest", nargs=argparse.REMAINDER)
     p.set_defaults(func=lambda a: _sitl(a.rest))
 
@@ -67,8 +88,11 @@ def _sitl(argv: list[str]) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog="swarmlink", description="MAVLink swarm mission server with simulated vehicles.",
-        epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+        prog="swarmlink",
+        description="MAVLink swarm mission server with simulated vehicles.",
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     from server.up import add_up
 

@@ -37,8 +37,14 @@ class SubmissionError(Exception):
 class MissionService:
     """Owns the live missions and the one executor that flies them."""
 
-    def __init__(self, settings: Settings, store: Store, registry: VehicleRegistry,
-                 commander: Commander, controller: Controller) -> None:
+    def __init__(
+        self,
+        settings: Settings,
+        store: Store,
+        registry: VehicleRegistry,
+        commander: Commander,
+        controller: Controller,
+    ) -> None:
         self.settings = settings
         self.store = store
         self.registry = registry
@@ -52,34 +58,47 @@ class MissionService:
         for i, target in enumerate(mission.targets):
             x, y, z = target.position
             if abs(x) > s.bound_horizontal_m or abs(y) > s.bound_horizontal_m:
-                raise SubmissionError(422, f"target {target.id!r} at ({x}, {y}) is outside the "
-                                      f"±{s.bound_horizontal_m:g} m flight area",
-                                      ["body", "targets", i, "position"])
+                raise SubmissionError(
+                    422,
+                    f"target {target.id!r} at ({x}, {y}) is outside the "
+                    f"±{s.bound_horizontal_m:g} m flight area",
+                    ["body", "targets", i, "position"],
+                )
             if not s.bound_alt_min_m <= z <= s.bound_alt_max_m:
-                raise SubmissionError(422, f"target {target.id!r} altitude {z} m is outside "
-                                      f"[{s.bound_alt_min_m:g}, {s.bound_alt_max_m:g}] m",
-                                      ["body", "targets", i, "position"])
+                raise SubmissionError(
+                    422,
+                    f"target {target.id!r} altitude {z} m is outside "
+                    f"[{s.bound_alt_min_m:g}, {s.bound_alt_max_m:g}] m",
+                    ["body", "targets", i, "position"],
+                )
 
     def submit(self, mission: Mission, method: str | None, seed: int) -> tuple[int, dict[str, Any]]:
         """Plan and store ``mission``, then start flying it; returns (id, plan JSON)."""
         method = method or self.settings.default_allocator
         if method not in allocator_names():
-            raise SubmissionError(422, f"unknown allocator {method!r}; known: {', '.join(allocator_names())}",
-                                  ["query", "method"])
+            raise SubmissionError(
+                422,
+                f"unknown allocator {method!r}; known: {', '.join(allocator_names())}",
+                ["query", "method"],
+            )
         self.check_bounds(mission)
         if self._flying is not None and not self._flying.done():
             raise SubmissionError(409, "a mission is already flying; wait for it to finish")
         alive = {v.system_id: v for v in self.registry.alive(self.settings.vehicle_timeout_s)}
         if not alive:
             raise SubmissionError(409, "no vehicle is connected")
-        missing = [v.id for v in mission.vehicles if v.id not in alive or alive[v.id].position is None]
+        missing = [
+            v.id for v in mission.vehicles if v.id not in alive or alive[v.id].position is None
+        ]
         if missing:
-            raise SubmissionError(409, f"vehicles {missing} are not connected "
-                                  f"(connected: {sorted(alive) or 'none'})")
+            raise SubmissionError(
+                409, f"vehicles {missing} are not connected (connected: {sorted(alive) or 'none'})"
+            )
         planned = mission.with_positions({k: s.position for k, s in alive.items() if s.position})
         plan = allocate(planned, method, seed=seed)
         mission_id = self.store.add_mission(
-            mission.name, method, mission.model_dump(mode="json"), plan.model_dump(mode="json"), {})
+            mission.name, method, mission.model_dump(mode="json"), plan.model_dump(mode="json"), {}
+        )
         progress = MissionProgress.from_plan(mission_id, planned, plan)
         self.live[mission_id] = progress
         self.store.update(mission_id, progress=progress.snapshot())
@@ -97,13 +116,25 @@ class MissionService:
             progress.status = "failed"
             progress.detail = f"internal error: {exc}"
         finally:
-            self.store.update(progress.mission_id, status=progress.status,
-                              progress=progress.snapshot(), results=progress.results())
+            self.store.update(
+                progress.mission_id,
+                status=progress.status,
+                progress=progress.snapshot(),
+                results=progress.results(),
+            )
 
-    def record_event(self, progress: MissionProgress, kind: str, vehicle_id: int | None,
-                     task_id: str | None, detail: str) -> None:
+    def record_event(
+        self,
+        progress: MissionProgress,
+        kind: str,
+        vehicle_id: int | None,
+        task_id: str | None,
+        detail: str,
+    ) -> None:
         """Executor callback: persist the event and the progress snapshot."""
-        self.store.add_event(progress.mission_id, progress.time_s, kind, vehicle_id, task_id, detail)
+        self.store.add_event(
+            progress.mission_id, progress.time_s, kind, vehicle_id, task_id, detail
+        )
         self.store.update(progress.mission_id, status=progress.status, progress=progress.snapshot())
 
     def view(self, mission_id: int) -> dict[str, Any] | None:
@@ -114,10 +145,16 @@ class MissionService:
         live = self.live.get(mission_id)
         progress = live.snapshot() if live is not None else row.progress
         status = live.status if live is not None else row.status
-        return {"id": row.id, "name": row.name, "status": status, "method": row.method,
-                "plan": row.plan, "progress": progress,
-                "results": live.results() if live is not None and live.finished() else row.results,
-                "created_at": row.created_at.isoformat()}
+        return {
+            "id": row.id,
+            "name": row.name,
+            "status": status,
+            "method": row.method,
+            "plan": row.plan,
+            "progress": progress,
+            "results": live.results() if live is not None and live.finished() else row.results,
+            "created_at": row.created_at.isoformat(),
+        }
 
     async def stop(self) -> None:
         """Cancel a mission in flight (server shutdown); it is stored as interrupted."""

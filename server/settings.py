@@ -26,19 +26,31 @@ class Settings(BaseSettings):
         description="MAVLink connection strings (udpin:HOST:PORT, udpout:HOST:PORT).",
     )
     system_id: int = Field(250, ge=1, le=254, description="MAVLink system id of the server.")
-    component_id: int = Field(191, ge=1, le=255, description="MAVLink component id (onboard computer).")
+    component_id: int = Field(
+        191, ge=1, le=255, description="MAVLink component id (onboard computer)."
+    )
     data_dir: Path = Field(Path("data"), description="Where the SQLite database and logs go.")
-    database_url: str | None = Field(None, description="SQLAlchemy URL; default SQLite in data_dir.")
+    database_url: str | None = Field(
+        None, description="SQLAlchemy URL; default SQLite in data_dir."
+    )
     control_hz: float = Field(10.0, gt=0, le=100, description="Setpoint rate [Hz, vehicle time].")
-    telemetry_hz: float = Field(20.0, gt=0, le=100, description="LOCAL_POSITION_NED rate asked for [Hz].")
-    vehicle_timeout_s: float = Field(5.0, gt=0, description="Wall time without telemetry = lost [s].")
+    telemetry_hz: float = Field(
+        20.0, gt=0, le=100, description="LOCAL_POSITION_NED rate asked for [Hz]."
+    )
+    vehicle_timeout_s: float = Field(
+        5.0, gt=0, description="Wall time without telemetry = lost [s]."
+    )
     command_timeout_s: float = Field(1.0, gt=0, description="Wait for one COMMAND_ACK [s, wall].")
     command_retries: int = Field(5, ge=1, description="Tries per command before giving up.")
-    mission_timeout_s: float = Field(900.0, gt=0, description="Longest a mission may fly [s, vehicle time].")
+    mission_timeout_s: float = Field(
+        900.0, gt=0, description="Longest a mission may fly [s, vehicle time]."
+    )
     bound_horizontal_m: float = Field(1000.0, gt=0, description="|x|, |y| limit for targets [m].")
     bound_alt_min_m: float = Field(2.0, ge=0, description="Lowest target altitude [m].")
     bound_alt_max_m: float = Field(120.0, gt=0, description="Highest target altitude [m].")
-    default_allocator: str = Field("hungarian", description="Allocator used when a mission names none.")
+    default_allocator: str = Field(
+        "hungarian", description="Allocator used when a mission names none."
+    )
     controller: str = Field("guidance", description="Setpoint controller: 'guidance'.")
     log_style: str = Field("plain", pattern="^(plain|json)$", description="Log line format.")
 

@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from sqlalchemy import JSON, DateTime, Float, ForeignKey, Integer, String, create_engine, select
-from sqlalchemy.orm import DeclarativeBase, Mapped, Session, mapped_column, sessionmaker
+from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, sessionmaker
 
 
 class Base(DeclarativeBase):
@@ -37,7 +37,9 @@ class MissionRow(Base):
     progress: Mapped[dict[str, Any]] = mapped_column(JSON, default=dict)
     results: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
     created_at: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True), default=_now)
-    updated_at: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True), default=_now, onupdate=_now)
+    updated_at: Mapped[dt.datetime] = mapped_column(
+        DateTime(timezone=True), default=_now, onupdate=_now
+    )
 
 
 class EventRow(Base):
@@ -65,19 +67,33 @@ class Store:
     def mark_interrupted(self) -> int:
         """Missions left flying by a previous run become ``interrupted``; returns how many."""
         with self.sessions.begin() as s:
-            rows = s.scalars(select(MissionRow).where(MissionRow.status.in_(("planned", "running"))))
+            rows = s.scalars(
+                select(MissionRow).where(MissionRow.status.in_(("planned", "running")))
+            )
             count = 0
             for row in rows:
                 row.status = "interrupted"
                 count += 1
             return count
 
-    def add_mission(self, name: str, method: str, submitted: dict[str, Any], plan: dict[str, Any],
-                    progress: dict[str, Any]) -> int:
+    def add_mission(
+        self,
+        name: str,
+        method: str,
+        submitted: dict[str, Any],
+        plan: dict[str, Any],
+        progress: dict[str, Any],
+    ) -> int:
         """Store a new mission and its plan in one transaction; returns its id."""
         with self.sessions.begin() as s:
-            row = MissionRow(name=name, status="planned", method=method, submitted=submitted,
-                             plan=plan, progress=progress)
+            row = MissionRow(
+                name=name,
+                status="planned",
+                method=method,
+                submitted=submitted,
+                plan=plan,
+                progress=progress,
+            )
             s.add(row)
             s.flush()
             return row.id
@@ -91,11 +107,26 @@ class Store:
             for key, value in fields.items():
                 setattr(row, key, value)
 
-    def add_event(self, mission_id: int, time_s: float, kind: str, vehicle_id: int | None = None,
-                  task_id: str | None = None, detail: str = "") -> None:
+    def add_event(
+        self,
+        mission_id: int,
+        time_s: float,
+        kind: str,
+        vehicle_id: int | None = None,
+        task_id: str | None = None,
+        detail: str = "",
+    ) -> None:
         with self.sessions.begin() as s:
-            s.add(EventRow(mission_id=mission_id, time_s=time_s, kind=kind, vehicle_id=vehicle_id,
-                           task_id=task_id, detail=detail[:500]))
+            s.add(
+                EventRow(
+                    mission_id=mission_id,
+                    time_s=time_s,
+                    kind=kind,
+                    vehicle_id=vehicle_id,
+                    task_id=task_id,
+                    detail=detail[:500],
+                )
+            )
 
     def mission(self, mission_id: int) -> MissionRow | None:
         with self.sessions() as s:
@@ -107,7 +138,9 @@ class Store:
 
     def events(self, mission_id: int, after_id: int = 0) -> list[EventRow]:
         with self.sessions() as s:
-            query = select(EventRow).where(EventRow.mission_id == mission_id, EventRow.id > after_id)
+            query = select(EventRow).where(
+                EventRow.mission_id == mission_id, EventRow.id > after_id
+            )
             return list(s.scalars(query.order_by(EventRow.id)))
 
     def close(self) -> None:

@@ -31,26 +31,40 @@ DEFAULT_MISSION = EXAMPLES / "waypoints_6x20.json"
 
 def add_up(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p = sub.add_parser(
-        "up", help="start a local SITL fleet and the server, fly a mission, print results",
+        "up",
+        help="start a local SITL fleet and the server, fly a mission, print results",
         description="Start N simulated vehicles and the mission server as separate processes, "
-                    "submit a mission over HTTP, follow it with a progress bar and print a "
-                    "results table. Exit status 0 when every task was completed.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+        "submit a mission over HTTP, follow it with a progress bar and print a "
+        "results table. Exit status 0 when every task was completed.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
     p.add_argument("--mission", type=Path, default=DEFAULT_MISSION, help="mission JSON file")
-    p.add_argument("-n", "--vehicles", type=int, default=None,
-                   help="vehicles to simulate (default: as many as the mission names)")
+    p.add_argument(
+        "-n",
+        "--vehicles",
+        type=int,
+        default=None,
+        help="vehicles to simulate (default: as many as the mission names)",
+    )
     p.add_argument("--speedup", type=float, default=5.0, help="simulation speed-up over real time")
     p.add_argument("--method", default="hungarian", help="allocator (see `swarmlink allocators`)")
     p.add_argument("--seed", type=int, default=0, help="allocator seed")
     p.add_argument("--model", choices=("quad", "nano"), default="quad", help="vehicle model")
     p.add_argument("--http-port", type=int, default=8765, help="server HTTP port")
     p.add_argument("--mavlink-port", type=int, default=14540, help="server MAVLink UDP port")
-    p.add_argument("--gcs-port", type=int, default=14550,
-                   help="UDP port every vehicle also streams to (QGroundControl / MAVProxy)")
-    p.add_argument("--base-port", type=int, default=14580,
-                   help="vehicle k binds UDP base-port + k")
-    p.add_argument("--data-dir", type=Path, default=None,
-                   help="server data directory (default: a fresh temporary one)")
+    p.add_argument(
+        "--gcs-port",
+        type=int,
+        default=14550,
+        help="UDP port every vehicle also streams to (QGroundControl / MAVProxy)",
+    )
+    p.add_argument("--base-port", type=int, default=14580, help="vehicle k binds UDP base-port + k")
+    p.add_argument(
+        "--data-dir",
+        type=Path,
+        default=None,
+        help="server data directory (default: a fresh temporary one)",
+    )
     p.add_argument("--timeout", type=float, default=600.0, help="give up after this wall time [s]")
     p.set_defaults(func=run_up)
 
@@ -64,8 +78,11 @@ def run_up(args: argparse.Namespace) -> int:
         return 2
     n = args.vehicles or max(v.id for v in mission.vehicles)
     if n < max(v.id for v in mission.vehicles):
-        print(f"error: mission names vehicle {max(v.id for v in mission.vehicles)} "
-              f"but only {n} would be simulated", file=sys.stderr)
+        print(
+            f"error: mission names vehicle {max(v.id for v in mission.vehicles)} "
+            f"but only {n} would be simulated",
+            file=sys.stderr,
+        )
         return 2
     with ExitStack() as stack:
         data_dir = args.data_dir or Path(stack.enter_context(tempfile.TemporaryDirectory()))
@@ -84,14 +101,40 @@ def run_up(args: argparse.Namespace) -> int:
 
 def _start_children(stack: ExitStack, args: argparse.Namespace, n: int, data_dir: Path) -> None:
     py = sys.executable
-    sitl_cmd = [py, "-m", "sitl", "-n", str(n), "--speedup", str(args.speedup), "--model", args.model,
-                "--base-port", str(args.base_port), "--out", f"127.0.0.1:{args.mavlink_port}",
-                "--out", f"127.0.0.1:{args.gcs_port}"]
-    server_cmd = [py, "-m", "server", "serve", "--port", str(args.http_port),
-                  "--mavlink", f"udpin:127.0.0.1:{args.mavlink_port}", "--data-dir", str(data_dir)]
+    sitl_cmd = [
+        py,
+        "-m",
+        "sitl",
+        "-n",
+        str(n),
+        "--speedup",
+        str(args.speedup),
+        "--model",
+        args.model,
+        "--base-port",
+        str(args.base_port),
+        "--out",
+        f"127.0.0.1:{args.mavlink_port}",
+        "--out",
+        f"127.0.0.1:{args.gcs_port}",
+    ]
+    server_cmd = [
+        py,
+        "-m",
+        "server",
+        "serve",
+        "--port",
+        str(args.http_port),
+        "--mavlink",
+        f"udpin:127.0.0.1:{args.mavlink_port}",
+        "--data-dir",
+        str(data_dir),
+    ]
     for name, cmd in (("server", server_cmd), ("sitl", sitl_cmd)):
         logfile = stack.enter_context((data_dir / f"{name}.log").open("w"))
-        proc = subprocess.Popen(cmd, stdout=logfile, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+        proc = subprocess.Popen(
+            cmd, stdout=logfile, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL
+        )
         stack.callback(_stop, proc, name)
         print(f"started {name} (pid {proc.pid}), log {data_dir / (name + '.log')}", file=sys.stderr)
 
@@ -112,8 +155,11 @@ def _fly(args: argparse.Namespace, mission: Mission, n: int, data_dir: Path) -> 
     with httpx.Client(base_url=base, timeout=10.0) as client:
         _wait_for(lambda: client.get("/health").status_code == 200, 60, "the server to answer")
         _wait_for(lambda: _connected(client) >= n, 60, f"{n} vehicles to connect")
-        reply = client.post("/missions", params={"method": args.method, "seed": args.seed},
-                            json=mission.model_dump(mode="json", exclude_none=True))
+        reply = client.post(
+            "/missions",
+            params={"method": args.method, "seed": args.seed},
+            json=mission.model_dump(mode="json", exclude_none=True),
+        )
         if reply.status_code != 201:
             raise RuntimeError(f"mission rejected ({reply.status_code}): {reply.text}")
         mission_id = reply.json()["id"]
@@ -160,15 +206,21 @@ def format_results(view: dict[str, Any]) -> str:
     """The results table printed at the end of ``swarmlink up``."""
     results = view.get("results") or {}
     rows = results.get("vehicles", [])
-    lines = [f"mission {view['id']} ({view['name']}, {view['method']}): {view['status']}",
-             f"{'vehicle':>7}  {'tasks':>7}  {'distance m':>10}  {'flight s':>8}  state"]
+    lines = [
+        f"mission {view['id']} ({view['name']}, {view['method']}): {view['status']}",
+        f"{'vehicle':>7}  {'tasks':>7}  {'distance m':>10}  {'flight s':>8}  state",
+    ]
     for r in rows:
         flight = f"{r['flight_time_s']:.1f}" if r["flight_time_s"] is not None else "-"
-        lines.append(f"{r['vehicle_id']:>7}  {r['tasks_done']:>3}/{r['tasks_assigned']:<3}  "
-                     f"{r['distance_m']:>10.1f}  {flight:>8}  {r['phase']}")
+        lines.append(
+            f"{r['vehicle_id']:>7}  {r['tasks_done']:>3}/{r['tasks_assigned']:<3}  "
+            f"{r['distance_m']:>10.1f}  {flight:>8}  {r['phase']}"
+        )
     total = sum(r["distance_m"] for r in rows)
-    lines.append(f"{'all':>7}  {results.get('tasks_done', 0):>3}/{results.get('tasks_total', 0):<3}  "
-                 f"{total:>10.1f}  {results.get('mission_time_s', 0):>8.1f}  "
-                 f"(mission time {results.get('mission_time_s', 0):.1f} s, "
-                 f"wall {results.get('wall_time_s', 0):.1f} s)")
+    lines.append(
+        f"{'all':>7}  {results.get('tasks_done', 0):>3}/{results.get('tasks_total', 0):<3}  "
+        f"{total:>10.1f}  {results.get('mission_time_s', 0):>8.1f}  "
+        f"(mission time {results.get('mission_time_s', 0):.1f} s, "
+        f"wall {results.get('wall_time_s', 0):.1f} s)"
+    )
     return "\n".join(lines)

@@ -37,8 +37,11 @@ async def submit_mission(
     try:
         mission_id, plan = service.submit(mission, method, seed)
     except SubmissionError as exc:
-        detail: Any = exc.message if exc.status != 422 else [
-            {"loc": exc.loc, "msg": exc.message, "type": "value_error"}]
+        detail: Any = (
+            exc.message
+            if exc.status != 422
+            else [{"loc": exc.loc, "msg": exc.message, "type": "value_error"}]
+        )
         raise HTTPException(exc.status, detail=detail) from None
     return MissionCreated(id=mission_id, status="running", plan=plan)
 
@@ -46,9 +49,15 @@ async def submit_mission(
 @router.get("")
 async def list_missions(service: ServiceDep) -> list[dict[str, Any]]:
     """The latest missions, newest first (id, name, status)."""
-    return [{"id": r.id, "name": r.name, "status": service.live[r.id].status
-             if r.id in service.live else r.status, "method": r.method}
-            for r in service.store.missions()]
+    return [
+        {
+            "id": r.id,
+            "name": r.name,
+            "status": service.live[r.id].status if r.id in service.live else r.status,
+            "method": r.method,
+        }
+        for r in service.store.missions()
+    ]
 
 
 @router.get("/{mission_id}")
@@ -61,9 +70,11 @@ async def get_mission(mission_id: int, service: ServiceDep) -> dict[str, Any]:
 
 
 @router.get("/{mission_id}/events")
-async def mission_events(mission_id: int, service: ServiceDep,
-                         follow: bool = Query(False, description="Keep streaming (SSE) until the mission ends.")
-                         ) -> StreamingResponse:
+async def mission_events(
+    mission_id: int,
+    service: ServiceDep,
+    follow: bool = Query(False, description="Keep streaming (SSE) until the mission ends."),
+) -> StreamingResponse:
     """The mission's events as server-sent events."""
     if service.store.mission(mission_id) is None:
         raise HTTPException(404, detail=f"no mission {mission_id}")
@@ -73,10 +84,20 @@ async def mission_events(mission_id: int, service: ServiceDep,
         while True:
             for event in service.store.events(mission_id, last):
                 last = event.id
-                yield "data: " + json.dumps({
-                    "id": event.id, "time_s": event.time_s, "kind": event.kind,
-                    "vehicle_id": event.vehicle_id, "task_id": event.task_id, "detail": event.detail,
-                }) + "\n\n"
+                yield (
+                    "data: "
+                    + json.dumps(
+                        {
+                            "id": event.id,
+                            "time_s": event.time_s,
+                            "kind": event.kind,
+                            "vehicle_id": event.vehicle_id,
+                            "task_id": event.task_id,
+                            "detail": event.detail,
+                        }
+                    )
+                    + "\n\n"
+                )
             live = service.live.get(mission_id)
             if not follow or live is None or live.status not in ("planned", "running"):
                 return

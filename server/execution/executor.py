@@ -15,7 +15,8 @@ import asyncio
 import logging
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Coroutine
+from typing import Any
 
 import numpy as np
 
@@ -34,8 +35,14 @@ EventSink = Callable[[MissionProgress, str, int | None, str | None, str], None]
 class Executor:
     """Flies one mission at a time over MAVLink."""
 
-    def __init__(self, settings: Settings, registry: VehicleRegistry, commander: Commander,
-                 controller: Controller, on_event: EventSink) -> None:
+    def __init__(
+        self,
+        settings: Settings,
+        registry: VehicleRegistry,
+        commander: Commander,
+        controller: Controller,
+        on_event: EventSink,
+    ) -> None:
         self.settings = settings
         self.registry = registry
         self.commander = commander
@@ -73,14 +80,22 @@ class Executor:
                 task.cancel()
             progress.wall_s = time.monotonic() - wall0
         ok = progress.done == len(progress.tasks) and all(
-            v.phase in ("landed", "idle") for v in progress.vehicles.values())
+            v.phase in ("landed", "idle") for v in progress.vehicles.values()
+        )
         progress.status = "completed" if ok else "failed"
-        self._event(progress, progress.status, None, None,
-                    f"{progress.done}/{len(progress.tasks)} tasks done")
+        self._event(
+            progress,
+            progress.status,
+            None,
+            None,
+            f"{progress.done}/{len(progress.tasks)} tasks done",
+        )
 
     # --- lifecycle of one vehicle -------------------------------------------------------
 
-    async def _preflight(self, mission: Mission, progress: MissionProgress, v: VehicleProgress) -> None:
+    async def _preflight(
+        self, mission: Mission, progress: MissionProgress, v: VehicleProgress
+    ) -> None:
         sysid = v.vehicle_id
         try:
             await self.commander.set_rate(sysid, 32, self.settings.telemetry_hz)
@@ -117,9 +132,13 @@ class Executor:
         )
         commands = self.controller.setpoints(obs)
         for v, state, cmd in zip(flying, states, commands, strict=True):
-            self.commander.velocity(v.vehicle_id, state.time_s, (float(cmd[0]), float(cmd[1]), float(cmd[2])))
+            self.commander.velocity(
+                v.vehicle_id, state.time_s, (float(cmd[0]), float(cmd[1]), float(cmd[2]))
+            )
 
-    def _advance_phase(self, mission: Mission, progress: MissionProgress, v: VehicleProgress) -> None:
+    def _advance_phase(
+        self, mission: Mission, progress: MissionProgress, v: VehicleProgress
+    ) -> None:
         state = self.registry.vehicles.get(v.vehicle_id)
         if state is None or state.position is None:
             return
@@ -143,8 +162,14 @@ class Executor:
         progress.tasks[task_id].status = "active"
         v.hold_since_s = None
 
-    def _update_task(self, mission: Mission, progress: MissionProgress, v: VehicleProgress,
-                     position: tuple[float, float, float], now: float) -> None:
+    def _update_task(
+        self,
+        mission: Mission,
+        progress: MissionProgress,
+        v: VehicleProgress,
+        position: tuple[float, float, float],
+        now: float,
+    ) -> None:
         task = progress.tasks[v.current_task]  # type: ignore[index]
         inside = math.dist(position, task.position) <= mission.radius_m
         if not inside:
@@ -163,7 +188,9 @@ class Executor:
         if now - v.hold_since_s >= task.service_s - 1e-6:
             task.status = "done"
             task.done_s = now
-            self._event(progress, "done", v.vehicle_id, task.task_id, f"held {task.service_s:.1f} s")
+            self._event(
+                progress, "done", v.vehicle_id, task.task_id, f"held {task.service_s:.1f} s"
+            )
             v.cursor += 1
             self._start_task(progress, v, now)
 
@@ -178,13 +205,21 @@ class Executor:
         fresh.clear()
 
     def _fleet_time(self, progress: MissionProgress) -> float:
-        times = [self.registry.vehicles[k].time_s for k in progress.vehicles if k in self.registry.vehicles]
+        times = [
+            self.registry.vehicles[k].time_s
+            for k in progress.vehicles
+            if k in self.registry.vehicles
+        ]
         return max(times, default=0.0)
 
     def _track(self, progress: MissionProgress) -> None:
         for v in progress.vehicles.values():
             state = self.registry.vehicles.get(v.vehicle_id)
-            if state is not None and state.position is not None and v.phase in ("flying", "takeoff", "landing"):
+            if (
+                state is not None
+                and state.position is not None
+                and v.phase in ("flying", "takeoff", "landing")
+            ):
                 v.add_track(state.position)
 
     def _check_lost(self, progress: MissionProgress) -> None:
@@ -196,8 +231,13 @@ class Executor:
             if now - state.last_seen > self.settings.vehicle_timeout_s:
                 v.phase = "lost"
                 self._fail_tasks(progress, v, "vehicle lost")
-                self._event(progress, "vehicle_lost", v.vehicle_id, None,
-                            f"no telemetry for {self.settings.vehicle_timeout_s:.0f} s")
+                self._event(
+                    progress,
+                    "vehicle_lost",
+                    v.vehicle_id,
+                    None,
+                    f"no telemetry for {self.settings.vehicle_timeout_s:.0f} s",
+                )
 
     def _vehicle_failed(self, progress: MissionProgress, v: VehicleProgress, why: str) -> None:
         v.phase = "failed"
@@ -206,7 +246,7 @@ class Executor:
         self._event(progress, "vehicle_failed", v.vehicle_id, None, why)
 
     def _fail_tasks(self, progress: MissionProgress, v: VehicleProgress, why: str) -> None:
-        for task_id in v.route[v.cursor:]:
+        for task_id in v.route[v.cursor :]:
             progress.tasks[task_id].status = "failed"
 
     def _fail_remaining(self, progress: MissionProgress, why: str) -> None:
@@ -217,13 +257,26 @@ class Executor:
                 v.detail = why
                 self._fail_tasks(progress, v, why)
 
-    def _event(self, progress: MissionProgress, kind: str, vehicle_id: int | None,
-               task_id: str | None, detail: str) -> None:
-        log.info("mission %d t=%.1fs %s%s%s %s", progress.mission_id, progress.time_s, kind,
-                 f" vehicle {vehicle_id}" if vehicle_id else "", f" task {task_id}" if task_id else "", detail)
+    def _event(
+        self,
+        progress: MissionProgress,
+        kind: str,
+        vehicle_id: int | None,
+        task_id: str | None,
+        detail: str,
+    ) -> None:
+        log.info(
+            "mission %d t=%.1fs %s%s%s %s",
+            progress.mission_id,
+            progress.time_s,
+            kind,
+            f" vehicle {vehicle_id}" if vehicle_id else "",
+            f" task {task_id}" if task_id else "",
+            detail,
+        )
         self.on_event(progress, kind, vehicle_id, task_id, detail)
 
-    def _spawn(self, coro: object) -> None:
-        task = asyncio.get_running_loop().create_task(coro)  # type: ignore[arg-type]
+    def _spawn(self, coro: Coroutine[Any, Any, None]) -> None:
+        task = asyncio.get_running_loop().create_task(coro)
         self._pending.add(task)
         task.add_done_callback(self._pending.discard)

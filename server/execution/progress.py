@@ -34,7 +34,10 @@ class TaskProgress:
 
 @dataclass
 class VehicleProgress:
-    """One vehicle's life: preflight -> takeoff -> flying -> landing -> landed (or idle/lost/failed)."""
+    """One vehicle's life: preflight -> takeoff -> flying -> landing -> landed.
+
+    Or ``idle`` (no task), ``lost`` (telemetry stopped), ``failed`` (a command failed).
+    """
 
     vehicle_id: int
     route: list[str]
@@ -81,8 +84,12 @@ class MissionProgress:
         by_index = list(specs.values())
         tasks = {
             s.id: TaskProgress(
-                task_id=s.id, target_id=s.target_id, kind=s.task.kind, vehicle_id=owner.get(s.id),
-                position=s.position, service_s=mission.service_s(s.task),
+                task_id=s.id,
+                target_id=s.target_id,
+                kind=s.task.kind,
+                vehicle_id=owner.get(s.id),
+                position=s.position,
+                service_s=mission.service_s(s.task),
                 predecessor=by_index[s.predecessor].id if s.predecessor is not None else None,
                 status="pending" if s.id in owner else "unassigned",
             )
@@ -90,7 +97,8 @@ class MissionProgress:
         }
         vehicles = {
             r.vehicle_id: VehicleProgress(
-                vehicle_id=r.vehicle_id, route=[t.task_id for t in r.tasks],
+                vehicle_id=r.vehicle_id,
+                route=[t.task_id for t in r.tasks],
                 cruise_speed_mps=mission.vehicle(r.vehicle_id).cruise_speed_mps,
                 phase="preflight" if r.tasks else "idle",
             )
@@ -108,8 +116,12 @@ class MissionProgress:
     def snapshot(self) -> dict[str, Any]:
         """JSON-friendly view (what the API serves and the store saves)."""
         return {
-            "status": self.status, "time_s": round(self.time_s, 3), "wall_s": round(self.wall_s, 3),
-            "tasks_done": self.done, "tasks_total": len(self.tasks), "detail": self.detail,
+            "status": self.status,
+            "time_s": round(self.time_s, 3),
+            "wall_s": round(self.wall_s, 3),
+            "tasks_done": self.done,
+            "tasks_total": len(self.tasks),
+            "detail": self.detail,
             "vehicles": {str(k): _public_vehicle(v) for k, v in self.vehicles.items()},
             "tasks": {k: asdict(t) for k, t in self.tasks.items()},
         }
@@ -118,18 +130,37 @@ class MissionProgress:
         """Per-vehicle results table: tasks done, distance flown, flight time."""
         rows = []
         for v in self.vehicles.values():
-            flight = (v.landed_s - v.takeoff_s) if v.landed_s is not None and v.takeoff_s is not None else None
-            rows.append({
-                "vehicle_id": v.vehicle_id, "phase": v.phase,
-                "tasks_done": sum(self.tasks[t].status == "done" for t in v.route),
-                "tasks_assigned": len(v.route), "distance_m": round(v.distance_m, 2),
-                "flight_time_s": round(flight, 2) if flight is not None else None,
-            })
-        return {"vehicles": rows, "tasks_done": self.done, "tasks_total": len(self.tasks),
-                "mission_time_s": round(self.time_s, 2), "wall_time_s": round(self.wall_s, 2)}
+            flight = (
+                (v.landed_s - v.takeoff_s)
+                if v.landed_s is not None and v.takeoff_s is not None
+                else None
+            )
+            rows.append(
+                {
+                    "vehicle_id": v.vehicle_id,
+                    "phase": v.phase,
+                    "tasks_done": sum(self.tasks[t].status == "done" for t in v.route),
+                    "tasks_assigned": len(v.route),
+                    "distance_m": round(v.distance_m, 2),
+                    "flight_time_s": round(flight, 2) if flight is not None else None,
+                }
+            )
+        return {
+            "vehicles": rows,
+            "tasks_done": self.done,
+            "tasks_total": len(self.tasks),
+            "mission_time_s": round(self.time_s, 2),
+            "wall_time_s": round(self.wall_s, 2),
+        }
 
 
 def _public_vehicle(v: VehicleProgress) -> dict[str, Any]:
-    return {"phase": v.phase, "current_task": v.current_task, "route": v.route,
-            "distance_m": round(v.distance_m, 2), "takeoff_s": v.takeoff_s, "landed_s": v.landed_s,
-            "detail": v.detail}
+    return {
+        "phase": v.phase,
+        "current_task": v.current_task,
+        "route": v.route,
+        "distance_m": round(v.distance_m, 2),
+        "takeoff_s": v.takeoff_s,
+        "landed_s": v.landed_s,
+        "detail": v.detail,
+    }

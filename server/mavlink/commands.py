@@ -15,10 +15,14 @@ log = logging.getLogger(__name__)
 
 # Velocity only: ignore position, acceleration, yaw and yaw rate.
 VELOCITY_MASK = (
-    mavlink2.POSITION_TARGET_TYPEMASK_X_IGNORE | mavlink2.POSITION_TARGET_TYPEMASK_Y_IGNORE
-    | mavlink2.POSITION_TARGET_TYPEMASK_Z_IGNORE | mavlink2.POSITION_TARGET_TYPEMASK_AX_IGNORE
-    | mavlink2.POSITION_TARGET_TYPEMASK_AY_IGNORE | mavlink2.POSITION_TARGET_TYPEMASK_AZ_IGNORE
-    | mavlink2.POSITION_TARGET_TYPEMASK_YAW_IGNORE | mavlink2.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
+    mavlink2.POSITION_TARGET_TYPEMASK_X_IGNORE
+    | mavlink2.POSITION_TARGET_TYPEMASK_Y_IGNORE
+    | mavlink2.POSITION_TARGET_TYPEMASK_Z_IGNORE
+    | mavlink2.POSITION_TARGET_TYPEMASK_AX_IGNORE
+    | mavlink2.POSITION_TARGET_TYPEMASK_AY_IGNORE
+    | mavlink2.POSITION_TARGET_TYPEMASK_AZ_IGNORE
+    | mavlink2.POSITION_TARGET_TYPEMASK_YAW_IGNORE
+    | mavlink2.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
 )
 
 
@@ -29,8 +33,9 @@ class CommandError(RuntimeError):
 class Commander:
     """Sends commands and setpoints to vehicles over a :class:`MavlinkLink`."""
 
-    def __init__(self, link: MavlinkLink, registry: VehicleRegistry,
-                 timeout_s: float = 1.0, retries: int = 5) -> None:
+    def __init__(
+        self, link: MavlinkLink, registry: VehicleRegistry, timeout_s: float = 1.0, retries: int = 5
+    ) -> None:
         self.link = link
         self.registry = registry
         self.timeout_s = timeout_s
@@ -45,8 +50,10 @@ class Commander:
             self.link.send(sysid, msg)
             try:
                 ack = await self.registry.expect(
-                    sysid, lambda m: m.get_type() == "COMMAND_ACK" and m.command == command,
-                    self.timeout_s)
+                    sysid,
+                    lambda m: m.get_type() == "COMMAND_ACK" and m.command == command,
+                    self.timeout_s,
+                )
             except TimeoutError:
                 continue
             result = ack.result
@@ -61,8 +68,12 @@ class Commander:
 
     async def set_mode(self, sysid: int, mode: str) -> None:
         """Switch to an ArduCopter mode by name (e.g. ``GUIDED``)."""
-        await self.command(sysid, mavlink2.MAV_CMD_DO_SET_MODE,
-                           mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, MODE_NUMBERS[mode])
+        await self.command(
+            sysid,
+            mavlink2.MAV_CMD_DO_SET_MODE,
+            mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+            MODE_NUMBERS[mode],
+        )
 
     async def arm(self, sysid: int) -> None:
         await self.command(sysid, mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 1)
@@ -82,13 +93,32 @@ class Commander:
         """Stream one velocity setpoint [m/s; ENU], converted to local NED."""
         vn, ve, vd = enu_to_ned(velocity_enu)
         msg = self.link.mav.set_position_target_local_ned_encode(
-            int(time_s * 1000) & 0xFFFFFFFF, sysid, 1, mavlink2.MAV_FRAME_LOCAL_NED,
-            VELOCITY_MASK, 0, 0, 0, vn, ve, vd, 0, 0, 0, 0, 0)
+            int(time_s * 1000) & 0xFFFFFFFF,
+            sysid,
+            1,
+            mavlink2.MAV_FRAME_LOCAL_NED,
+            VELOCITY_MASK,
+            0,
+            0,
+            0,
+            vn,
+            ve,
+            vd,
+            0,
+            0,
+            0,
+            0,
+            0,
+        )
         self.link.send(sysid, msg)
 
     def heartbeat(self) -> None:
         """Tell every known system the server is alive (as an onboard controller)."""
         msg = self.link.mav.heartbeat_encode(
-            mavlink2.MAV_TYPE_ONBOARD_CONTROLLER, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0,
-            mavlink2.MAV_STATE_ACTIVE)
+            mavlink2.MAV_TYPE_ONBOARD_CONTROLLER,
+            mavlink2.MAV_AUTOPILOT_INVALID,
+            0,
+            0,
+            mavlink2.MAV_STATE_ACTIVE,
+        )
         self.link.broadcast(msg)

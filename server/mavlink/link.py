@@ -45,7 +45,8 @@ class Endpoint:
             return cls(mode, host, int(port))
         except ValueError:
             raise ValueError(
-                f"bad MAVLink connection string {text!r}: expected udpin:HOST:PORT or udpout:HOST:PORT"
+                f"bad MAVLink connection string {text!r}: "
+                "expected udpin:HOST:PORT or udpout:HOST:PORT"
             ) from None
 
 
@@ -81,11 +82,14 @@ class MavlinkLink:
         loop = asyncio.get_running_loop()
         for text in connection_strings:
             ep = Endpoint.parse(text)
-            kwargs = {"local_addr": (ep.host, ep.port)} if ep.mode == "udpin" else {
-                "remote_addr": (ep.host, ep.port)}
+            local = (ep.host, ep.port) if ep.mode == "udpin" else None
+            remote = (ep.host, ep.port) if ep.mode == "udpout" else None
             try:
                 _, proto = await loop.create_datagram_endpoint(
-                    lambda ep=ep: _Protocol(self, ep), **kwargs)
+                    lambda ep=ep: _Protocol(self, ep),  # type: ignore[misc]
+                    local_addr=local,
+                    remote_addr=remote,
+                )
             except OSError as exc:
                 raise OSError(f"cannot open MAVLink endpoint {text}: {exc.strerror}") from exc
             self._protocols.append(proto)
@@ -132,9 +136,11 @@ class MavlinkLink:
     def send(self, target_system: int, msg: mavlink2.MAVLink_message) -> bool:
         """Send ``msg`` to where ``target_system`` was last heard; False if unknown."""
         route = self._routes.get(target_system)
-        if route is None or route[0].transport is None:
+        if route is None:
             return False
         proto, addr = route
+        if proto.transport is None:
+            return False
         buf = msg.pack(self.mav)
         self.mav.seq = (self.mav.seq + 1) % 256
         remote = None if proto.endpoint.mode == "udpout" else addr
@@ -148,8 +154,9 @@ class MavlinkLink:
         for proto in self._protocols:
             if proto.endpoint.mode == "udpout" and proto.transport is not None:
                 proto.transport.sendto(buf, None)
-        for addr in {(p, a) for p, a in self._routes.values() if p.endpoint.mode == "udpin"}:
-            proto, remote = addr
+        for proto, remote in {
+            (p, a) for p, a in self._routes.values() if p.endpoint.mode == "udpin"
+        }:
             if proto.transport is not None:
                 proto.transport.sendto(buf, remote)
 

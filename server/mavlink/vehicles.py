@@ -20,8 +20,15 @@ from server.mavlink.link import Address
 
 log = logging.getLogger(__name__)
 
-COPTER_MODES = {0: "STABILIZE", 2: "ALT_HOLD", 3: "AUTO", 4: "GUIDED", 5: "LOITER",
-                6: "RTL", 9: "LAND"}
+COPTER_MODES = {
+    0: "STABILIZE",
+    2: "ALT_HOLD",
+    3: "AUTO",
+    4: "GUIDED",
+    5: "LOITER",
+    6: "RTL",
+    9: "LAND",
+}
 MODE_NUMBERS = {name: number for number, name in COPTER_MODES.items()}
 _NOT_VEHICLES = {mavlink2.MAV_TYPE_GCS, mavlink2.MAV_TYPE_ONBOARD_CONTROLLER}
 
@@ -50,9 +57,15 @@ class VehicleState:
     def public(self) -> dict[str, object]:
         """The JSON-friendly view served by the API."""
         return {
-            "id": self.system_id, "mode": self.mode, "armed": self.armed,
-            "position": self.position, "velocity": self.velocity, "time_s": self.time_s,
-            "lat_deg": self.lat_deg, "lon_deg": self.lon_deg, "battery_pct": self.battery_pct,
+            "id": self.system_id,
+            "mode": self.mode,
+            "armed": self.armed,
+            "position": self.position,
+            "velocity": self.velocity,
+            "time_s": self.time_s,
+            "lat_deg": self.lat_deg,
+            "lon_deg": self.lon_deg,
+            "battery_pct": self.battery_pct,
             "last_seen_s_ago": round(time.monotonic() - self.last_seen, 3),
         }
 
@@ -98,9 +111,13 @@ class VehicleRegistry:
         now = time.monotonic()
         return [v for _, v in sorted(self.vehicles.items()) if now - v.last_seen <= timeout_s]
 
-    async def expect(self, sysid: int, predicate: Predicate, timeout_s: float) -> mavlink2.MAVLink_message:
+    async def expect(
+        self, sysid: int, predicate: Predicate, timeout_s: float
+    ) -> mavlink2.MAVLink_message:
         """Wait (bounded) for a message from ``sysid`` matching ``predicate``."""
-        future: asyncio.Future[mavlink2.MAVLink_message] = asyncio.get_running_loop().create_future()
+        future: asyncio.Future[mavlink2.MAVLink_message] = (
+            asyncio.get_running_loop().create_future()
+        )
         entry = (sysid, predicate, future)
         self._waiters.append(entry)
         try:

@@ -91,12 +91,39 @@ class Stack:
     def start(self) -> None:
         self.gcs.start()
         gcs_port = self.gcs.conn.port.getsockname()[1]
-        self._spawn("server", [sys.executable, "-m", "server", "serve", "--port", str(self.http_port),
-                               "--mavlink", f"udpin:127.0.0.1:{self.mavlink_port}",
-                               "--data-dir", str(self.tmp)])
-        self._spawn("sitl", [sys.executable, "-m", "sitl", "-n", str(self.vehicles),
-                             "--speedup", str(self.speedup), "--base-port", str(self.base_port),
-                             "--out", f"127.0.0.1:{self.mavlink_port}", "--out", f"127.0.0.1:{gcs_port}"])
+        self._spawn(
+            "server",
+            [
+                sys.executable,
+                "-m",
+                "server",
+                "serve",
+                "--port",
+                str(self.http_port),
+                "--mavlink",
+                f"udpin:127.0.0.1:{self.mavlink_port}",
+                "--data-dir",
+                str(self.tmp),
+            ],
+        )
+        self._spawn(
+            "sitl",
+            [
+                sys.executable,
+                "-m",
+                "sitl",
+                "-n",
+                str(self.vehicles),
+                "--speedup",
+                str(self.speedup),
+                "--base-port",
+                str(self.base_port),
+                "--out",
+                f"127.0.0.1:{self.mavlink_port}",
+                "--out",
+                f"127.0.0.1:{gcs_port}",
+            ],
+        )
 
     def _spawn(self, name: str, cmd: list[str]) -> None:
         log = (self.tmp / f"{name}.log").open("w")
@@ -109,7 +136,10 @@ class Stack:
                 assert proc.poll() is None, f"a child exited early: {self.logs()}"
             try:
                 vehicles = client.get("/vehicles").json()
-                if sum(v["connected"] and v["position"] is not None for v in vehicles) >= self.vehicles:
+                if (
+                    sum(v["connected"] and v["position"] is not None for v in vehicles)
+                    >= self.vehicles
+                ):
                     return
             except httpx.HTTPError:
                 pass

@@ -30,7 +30,9 @@ def test_example_waypoint_mission_flown_end_to_end(stack) -> None:
         assert view["status"] == "completed", (view["progress"], stack.logs())
         tasks = view["progress"]["tasks"]
         assert len(tasks) == 20 and all(t["status"] == "done" for t in tasks.values())
-        assert all(r["phase"] == "landed" for r in view["results"]["vehicles"] if r["tasks_assigned"])
+        assert all(
+            r["phase"] == "landed" for r in view["results"]["vehicles"] if r["tasks_assigned"]
+        )
         time.sleep(1.0)
         fleet = client.get("/vehicles").json()
     assert {v["id"] for v in fleet} == set(range(1, 7))

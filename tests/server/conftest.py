@@ -23,8 +23,12 @@ def free_udp_port() -> int:
 
 @pytest.fixture
 def settings(tmp_path: Path) -> Settings:
-    return Settings(mavlink=[f"udpin:127.0.0.1:{free_udp_port()}"], data_dir=tmp_path,
-                    vehicle_timeout_s=2.0, command_timeout_s=0.5)
+    return Settings(
+        mavlink=[f"udpin:127.0.0.1:{free_udp_port()}"],
+        data_dir=tmp_path,
+        vehicle_timeout_s=2.0,
+        command_timeout_s=0.5,
+    )
 
 
 @pytest.fixture

@@ -21,8 +21,14 @@ GUIDED, LAND = 4, 9
 class FakeVehicle(threading.Thread):
     """One vehicle on its own UDP socket, streaming to ``server`` (host, port)."""
 
-    def __init__(self, sysid: int, server: tuple[str, int], start_enu: tuple[float, float, float],
-                 time_scale: float = 10.0, seed: int = 0) -> None:
+    def __init__(
+        self,
+        sysid: int,
+        server: tuple[str, int],
+        start_enu: tuple[float, float, float],
+        time_scale: float = 10.0,
+        seed: int = 0,
+    ) -> None:
         super().__init__(daemon=True)
         self.sysid = sysid
         self.server = server
@@ -71,14 +77,24 @@ class FakeVehicle(threading.Thread):
 
     def _heartbeat(self) -> None:
         base = mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (
-            mavlink2.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0)
-        self._send(self.mav.heartbeat_encode(mavlink2.MAV_TYPE_QUADROTOR,
-                                             mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA, base, self.mode, 4))
+            mavlink2.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0
+        )
+        self._send(
+            self.mav.heartbeat_encode(
+                mavlink2.MAV_TYPE_QUADROTOR,
+                mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA,
+                base,
+                self.mode,
+                4,
+            )
+        )
 
     def _position(self) -> None:
         e, n, u = self.pos
         ve, vn, vu = self.vel
-        self._send(self.mav.local_position_ned_encode(int(self.sim_s * 1000), n, e, -u, vn, ve, -vu))
+        self._send(
+            self.mav.local_position_ned_encode(int(self.sim_s * 1000), n, e, -u, vn, ve, -vu)
+        )
 
     def _poll(self) -> None:
         try:
@@ -117,11 +133,18 @@ class FakeVehicle(threading.Thread):
             if self.pos[2] >= self.takeoff_alt:
                 self.phase, self.vel = "air", [0.0, 0.0, 0.0]
         elif self.phase == "air":
-            self.vel = [v + (c - v) * min(1.0, 4 * dt) for v, c in zip(self.vel, self.cmd_vel, strict=True)]
+            self.vel = [
+                v + (c - v) * min(1.0, 4 * dt) for v, c in zip(self.vel, self.cmd_vel, strict=True)
+            ]
         elif self.phase == "landing":
             self.vel = [0.0, 0.0, -1.5]
             if self.pos[2] <= 0.0:
-                self.pos[2], self.vel, self.phase, self.armed = 0.0, [0.0, 0.0, 0.0], "ground", False
+                self.pos[2], self.vel, self.phase, self.armed = (
+                    0.0,
+                    [0.0, 0.0, 0.0],
+                    "ground",
+                    False,
+                )
         self.pos = [p + v * dt for p, v in zip(self.pos, self.vel, strict=True)]
 
     def distance_to(self, point: tuple[float, float, float]) -> float:

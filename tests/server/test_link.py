@@ -20,7 +20,9 @@ def test_connection_strings() -> None:
             Endpoint.parse(bad)
 
 
-def test_garbage_and_gcs_heartbeats_do_not_break_discovery(client: TestClient, settings, fleet) -> None:
+def test_garbage_and_gcs_heartbeats_do_not_break_discovery(
+    client: TestClient, settings, fleet
+) -> None:
     port = int(settings.mavlink[0].rsplit(":", 1)[1])
     gcs = mavlink2.MAVLink(None, srcSystem=255, srcComponent=190)
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
@@ -29,7 +31,10 @@ def test_garbage_and_gcs_heartbeats_do_not_break_discovery(client: TestClient, s
         hb = gcs.heartbeat_encode(mavlink2.MAV_TYPE_GCS, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0, 0)
         s.sendto(hb.pack(gcs), ("127.0.0.1", port))
     fleet(1)
-    wait_until(lambda: [v["id"] for v in client.get("/api/v1/vehicles").json()] == [1], 10,
-               "vehicle 1 alone to be discovered")
+    wait_until(
+        lambda: [v["id"] for v in client.get("/api/v1/vehicles").json()] == [1],
+        10,
+        "vehicle 1 alone to be discovered",
+    )
     stats = client.app.state.link.stats
     assert stats["rejected"] >= 1 and stats["accepted"] >= 1

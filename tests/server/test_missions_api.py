@@ -10,14 +10,28 @@ from tests.server.conftest import wait_until
 
 
 def _mission(n: int = 2, **extra: Any) -> dict[str, Any]:
-    return {"name": "t", "hold_s": 0.5, "takeoff_alt_m": 5.0,
-            "vehicles": [{"id": k} for k in range(1, n + 1)],
-            "waypoints": [[10.0, 10.0, 5.0], [-5.0, 12.0, 6.0], [20.0, 5.0, 5.0]], **extra}
+    return {
+        "name": "t",
+        "hold_s": 0.5,
+        "takeoff_alt_m": 5.0,
+        "vehicles": [{"id": k} for k in range(1, n + 1)],
+        "waypoints": [[10.0, 10.0, 5.0], [-5.0, 12.0, 6.0], [20.0, 5.0, 5.0]],
+        **extra,
+    }
 
 
 def _connected(client: TestClient, n: int) -> None:
-    wait_until(lambda: sum(v["connected"] and v["position"] is not None
-                           for v in client.get("/api/v1/vehicles").json()) >= n, 10, f"{n} vehicles")
+    wait_until(
+        lambda: (
+            sum(
+                v["connected"] and v["position"] is not None
+                for v in client.get("/api/v1/vehicles").json()
+            )
+            >= n
+        ),
+        10,
+        f"{n} vehicles",
+    )
 
 
 def test_mission_flown_to_completion(client: TestClient, fleet) -> None:
@@ -26,8 +40,14 @@ def test_mission_flown_to_completion(client: TestClient, fleet) -> None:
     reply = client.post("/api/v1/missions", json=_mission())
     assert reply.status_code == 201, reply.text
     mission_id = reply.json()["id"]
-    wait_until(lambda: client.get(f"/api/v1/missions/{mission_id}").json()["status"]
-               not in ("planned", "running"), 60, "the mission to end")
+    wait_until(
+        lambda: (
+            client.get(f"/api/v1/missions/{mission_id}").json()["status"]
+            not in ("planned", "running")
+        ),
+        60,
+        "the mission to end",
+    )
     view = client.get(f"/api/v1/missions/{mission_id}").json()
     assert view["status"] == "completed", view["progress"]
     assert view["progress"]["tasks_done"] == 3
@@ -55,8 +75,9 @@ def test_negative_speed_is_422(client: TestClient) -> None:
 
 
 def test_malformed_json_is_422(client: TestClient) -> None:
-    reply = client.post("/api/v1/missions", content=b"{not json",
-                        headers={"content-type": "application/json"})
+    reply = client.post(
+        "/api/v1/missions", content=b"{not json", headers={"content-type": "application/json"}
+    )
     assert reply.status_code == 422
 
 
