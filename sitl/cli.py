@@ -1,0 +1,183 @@
+"""Command line of the simulator: ``python -m sitl`` and ``swarmlink sitl``."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import math
+import signal
+import sys
+import threading
+from types import FrameType
+
+from sitl.fleet import DEFAULT_HOME, DEFAULT_OUTPUTS, Fleet, FleetConfig, FleetError
+from sitl.frames import Home
+from sitl.mavlink_endpoint import Address
+from sitl.physics import PhysicsVariant
+from sitl.vehicle_models import MODELS
+
+logger = logging.getLogger("sitl")
+
+EXIT_USAGE = 2
+
+
+def _address(text: str) -> Address:
+    host, sep, port = text.rpartition(":")
+    if not sep or not host:
+        raise argparse.ArgumentTypeError(f"expected HOST:PORT, got {text!r}")
+    try:
+        number = int(port)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"bad port in {text!r}") from None
+    if not 1 <= number <= 65535:
+        raise argparse.ArgumentTypeError(f"port out of range in {text!r}")
+    return (host, number)
+
+
+def _home(text: str) -> Home:
+    try:
+        lat, lon, alt = (float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected LAT,LON,ALT, got {text!r}") from None
+    if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0 and math.isfinite(alt)):
+        raise argparse.ArgumentTypeError(f"home out of range: {text!r}")
+    return Home(lat, lon, alt)
+
+
+def _speedup(text: str) -> float:
+    value = float(text)
+    if math.isnan(value) or value < 0.0:
+        raise argparse.ArgumentTypeError("speed-up must be >= 0 (0 or inf: as fast as possible)")
+    return value
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser (shared with ``swarmlink sitl``)."""
+    home = DEFAULT_HOME
+    ap = argparse.ArgumentParser(
+        prog="sitl",
+        description="Simulated ArduCopter quadrotors in one PyBullet world, one MAVLink 2 "
+        "UDP endpoint per vehicle.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    ap.add_argument("-n", "--vehicles", type=int, default=6, help="number of vehicles")
+    ap.add_argument(
+        "--model",
+        choices=sorted(MODELS),
+        default="quad",
+        help="airframe: quad = 1.5 kg X-quad, nano = Crazyflie-class 27 g",
+    )
+    ap.add_argument(
+        "--speedup",
+        type=_speedup,
+        default=1.0,
+        help="sim seconds per wall second; 0 or inf runs as fast as possible",
+    )
+    ap.add_argument(
+        "--sysid-start",
+        type=int,
+        default=1,
+        help="first MAVLink system id; vehicles get start..start+n-1 (<= 250, never 245)",
+    )
+    ap.add_argument("--bind", default="127.0.0.1", help="host the vehicle sockets bind to")
+    ap.add_argument(
+        "--base-port",
+        type=int,
+        default=14580,
+        help="vehicle with system id k listens on UDP base-port + k",
+    )
+    ap.add_argument(
+        "--out",
+        type=_address,
+        action="append",
+        metavar="HOST:PORT",
+        help="where every vehicle sends its traffic; repeatable (default: "
+        + " and ".join(f"{h}:{p}" for h, p in DEFAULT_OUTPUTS)
+        + ")",
+    )
+    ap.add_argument(
+        "--no-gcs", action="store_true", help="drop the default ground-station output (port 14550)"
+    )
+    ap.add_argument(
+        "--home",
+        type=_home,
+        metavar="LAT,LON,ALT",
+        default=Home(home.lat_deg, home.lon_deg, home.alt_m),
+        help="geodetic origin of the shared local NED frame (deg, deg, m AMSL)",
+    )
+    ap.add_argument(
+        "--spacing",
+        type=float,
+        default=5.0,
+        help="metres between spawn points (rows of 10, by system id)",
+    )
+    ap.add_argument("--physics-hz", type=float, default=240.0, help="physics step rate")
+    ap.add_argument(
+        "--control-hz",
+        type=float,
+        default=240.0,
+        help="autopilot rate; must divide the physics rate",
+    )
+    ap.add_argument(
+        "--physics",
+        choices=[v.value for v in PhysicsVariant],
+        default=PhysicsVariant.PYB_DRAG.value,
+        help="aerodynamic effects modelled",
+    )
+    ap.add_argument("--gui", action="store_true", help="open the PyBullet GUI")
+    ap.add_argument(
+        "--duration",
+        type=float,
+        default=None,
+        help="stop after this many seconds of sim time (default: until signalled)",
+    )
+    ap.add_argument(
+        "--log-level",
+        default="INFO",
+        choices=["DEBUG", "INFO", "WARNING", "ERROR"],
+        help="logging level",
+    )
+    return ap
+
+
+def config_from_args(args: argparse.Namespace) -> FleetConfig:
+    """Turn parsed arguments into a fleet configuration."""
+    outputs = list(args.out) if args.out else list(DEFAULT_OUTPUTS)
+    if args.no_gcs:
+        outputs = [o for o in outputs if o[1] != 14550]
+    return FleetConfig(
+        vehicles=args.vehicles, model=args.model, speedup=args.speedup,
+        sysid_start=args.sysid_start, bind_host=args.bind, base_port=args.base_port,
+        outputs=outputs, home=args.home, spacing_m=args.spacing,
+        physics_hz=args.physics_hz, control_hz=args.control_hz,
+        variant=PhysicsVariant(args.physics), gui=args.gui,
+    )  # fmt: skip
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run a fleet until signalled or for --duration; returns the exit code."""
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(
+        level=args.log_level, format="%(asctime)s %(levelname)s %(name)s: %(message)s"
+    )
+    try:
+        fleet = Fleet(config_from_args(args))
+    except (FleetError, ValueError) as exc:
+        print(f"sitl: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+
+    def _on_signal(signum: int, _frame: FrameType | None) -> None:
+        logger.info("signal %d: shutting down", signum)
+        fleet.stop()
+
+    previous = {}
+    if threading.current_thread() is threading.main_thread():
+        previous = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        fleet.run(args.duration)
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+        fleet.close()
+    logger.info("stopped at sim time %.1f s", fleet.clock.time_s)
+    return 0

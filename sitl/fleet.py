@@ -1,0 +1,190 @@
+"""A fleet of simulated vehicles in one world, served over MAVLink, paced by one clock."""
+
+from __future__ import annotations
+
+import logging
+import selectors
+import time
+from dataclasses import dataclass, field
+
+from sitl.clock import SimClock
+from sitl.frames import Home
+from sitl.mavlink_endpoint import Address, MavlinkEndpoint
+from sitl.physics import PhysicsVariant, World, control_ratio
+from sitl.vehicle import SimVehicle
+from sitl.vehicle_link import VehicleLink
+from sitl.vehicle_models import MODELS
+
+logger = logging.getLogger(__name__)
+
+DEFAULT_HOME = Home(47.397742, 8.545594, 488.0)
+"""The PX4 SITL default home (Zurich)."""
+DEFAULT_OUTPUTS: tuple[Address, ...] = (("127.0.0.1", 14540), ("127.0.0.1", 14550))
+"""The swarmlink server's port and the ground station port."""
+RESERVED_SYSIDS = frozenset({245, 255})
+MAX_SYSID = 250
+SPAWN_ROW = 10
+"""Vehicles per spawn row."""
+
+
+class FleetError(Exception):
+    """A fleet cannot start as configured (bad ids, port in use, ...)."""
+
+
+@dataclass
+class FleetConfig:
+    """Everything a fleet needs; the defaults run with nothing configured."""
+
+    vehicles: int = 6
+    model: str = "quad"
+    speedup: float = 1.0
+    """Sim seconds per wall second; 0 or inf: as fast as possible."""
+    sysid_start: int = 1
+    bind_host: str = "127.0.0.1"
+    base_port: int = 14580
+    """Vehicle `sysid` binds UDP port base_port + sysid."""
+    outputs: list[Address] = field(default_factory=lambda: list(DEFAULT_OUTPUTS))
+    home: Home = DEFAULT_HOME
+    spacing_m: float = 5.0
+    """Distance between neighbouring spawn points [m]."""
+    physics_hz: float = 240.0
+    control_hz: float = 240.0
+    variant: PhysicsVariant = PhysicsVariant.PYB_DRAG
+    gui: bool = False
+    status_period_s: float = 10.0
+    """Wall seconds between status log lines."""
+
+    @property
+    def sysids(self) -> range:
+        """The system ids of the fleet."""
+        return range(self.sysid_start, self.sysid_start + self.vehicles)
+
+    def validate(self) -> None:
+        """Raise FleetError (or ValueError for rates) if the configuration cannot run."""
+        if self.vehicles < 1:
+            raise FleetError(f"need at least one vehicle, got {self.vehicles}")
+        ids = self.sysids
+        if ids.start < 1 or ids[-1] > MAX_SYSID:
+            raise FleetError(f"system ids {ids.start}..{ids[-1]} must lie within 1..{MAX_SYSID}")
+        clash = sorted(RESERVED_SYSIDS.intersection(ids))
+        if clash:
+            raise FleetError(f"system ids {ids.start}..{ids[-1]} include reserved id {clash[0]}")
+        if self.model not in MODELS:
+            raise FleetError(f"unknown model {self.model!r}; choose from {sorted(MODELS)}")
+        if self.base_port + ids[-1] > 65535 or self.base_port + ids.start < 1:
+            raise FleetError(
+                f"ports {self.base_port + ids.start}..{self.base_port + ids[-1]} invalid"
+            )
+        control_ratio(self.physics_hz, self.control_hz)
+
+
+def spawn_point(sysid: int, spacing_m: float) -> tuple[float, float, float]:
+    """Spawn position of `sysid` [m; ENU from home]: rows of ten, east then north.
+
+    Derived from the id alone, so processes with different id ranges never
+    put two vehicles on the same spot.
+    """
+    k = sysid - 1
+    return ((k % SPAWN_ROW) * spacing_m, (k // SPAWN_ROW) * spacing_m, 0.0)
+
+
+class Fleet:
+    """Builds the world, the vehicles and their endpoints, and runs the main loop."""
+
+    def __init__(self, config: FleetConfig) -> None:
+        config.validate()
+        self.config = config
+        self.ratio = control_ratio(config.physics_hz, config.control_hz)
+        self.clock = SimClock(1.0 / config.control_hz, config.speedup)
+        self.world = World(config.physics_hz, config.variant, config.gui)
+        self.vehicles: list[SimVehicle] = []
+        self.links: list[VehicleLink] = []
+        self._selector = selectors.DefaultSelector()
+        self._stop = False
+        model = MODELS[config.model]
+        try:
+            for sysid in config.sysids:
+                self._add(sysid)
+        except BaseException:
+            self.close()
+            raise
+        ids = config.sysids
+        logger.info(
+            "%d %s vehicles up: sysids %d..%d on udp %s:%d..%d, outputs %s, speed-up %g",
+            len(ids), model.name, ids.start, ids[-1], config.bind_host,
+            config.base_port + ids.start, config.base_port + ids[-1],
+            ", ".join(f"{h}:{p}" for h, p in config.outputs) or "none", config.speedup,
+        )  # fmt: skip
+
+    def _add(self, sysid: int) -> None:
+        cfg = self.config
+        port = cfg.base_port + sysid
+        try:
+            endpoint = MavlinkEndpoint(sysid, (cfg.bind_host, port), cfg.outputs)
+        except OSError as exc:
+            raise FleetError(f"cannot bind udp {cfg.bind_host}:{port} for sysid {sysid}: "
+                             f"{exc.strerror or exc}") from exc  # fmt: skip
+        self._selector.register(endpoint.sock, selectors.EVENT_READ, endpoint)
+        vehicle = SimVehicle(
+            sysid, MODELS[cfg.model], self.world, spawn_point(sysid, cfg.spacing_m),
+            self.clock.dt,
+        )  # fmt: skip
+        self.vehicles.append(vehicle)
+        self.links.append(VehicleLink(vehicle, endpoint, cfg.home, lambda: self.clock.time_s))
+
+    def step(self) -> None:
+        """One control step: state machines and autopilots, then the physics steps."""
+        now = self.clock.time_s
+        for vehicle in self.vehicles:
+            vehicle.control_step(now)
+        for _ in range(self.ratio):
+            self.world.step()
+        self.clock.advance()
+        now = self.clock.time_s
+        for link in self.links:
+            link.service(now)
+
+    def poll(self, timeout_s: float = 0.0) -> None:
+        """Service every endpoint with waiting datagrams, waiting up to `timeout_s` [s]."""
+        for key, _events in self._selector.select(timeout_s):
+            key.data.poll()
+
+    def run(self, duration_s: float | None = None) -> None:
+        """Run until `stop` is called or `duration_s` [s sim] has passed."""
+        end = None if duration_s is None else duration_s - 0.5 * self.clock.dt
+        next_status = time.monotonic() + self.config.status_period_s
+        self.clock.achieved_speedup()
+        while not self._stop and (end is None or self.clock.time_s < end):
+            self.step()
+            self.poll(0.0)
+            wait = self.clock.wait_s()
+            while wait > 0.0 and not self._stop:
+                self.poll(wait)
+                wait = self.clock.wait_s()
+            if time.monotonic() >= next_status:
+                next_status += self.config.status_period_s
+                self._log_status()
+
+    def _log_status(self) -> None:
+        armed = sum(1 for v in self.vehicles if v.copter.armed)
+        logger.info(
+            "sim time %.1f s, achieved speed-up %.2f, %d/%d armed",
+            self.clock.time_s, self.clock.achieved_speedup(), armed, len(self.vehicles),
+        )  # fmt: skip
+
+    def stop(self) -> None:
+        """Ask `run` to return after the present step (safe from signal handlers)."""
+        self._stop = True
+
+    def close(self) -> None:
+        """Close every socket and disconnect the physics client."""
+        for link in self.links:
+            link.endpoint.close()
+        self._selector.close()
+        self.world.close()
+
+    def __enter__(self) -> Fleet:
+        return self
+
+    def __exit__(self, *_exc: object) -> None:
+        self.close()

@@ -1,0 +1,289 @@
+"""Rigid-body physics of a fleet of quadrotors in one PyBullet world.
+
+Every vehicle is a single PyBullet body built from a primitive box with the
+model's mass and inertia. Each physics step applies, per vehicle, the rotor
+thrusts F_i = kf * w_i^2 along body z at the rotor positions (summed into one
+force and one moment about the centre of mass, which is the same thing), the
+rotor drag torques km * w_i^2 about body z with the rotors' spin directions,
+and the aerodynamic effects of the chosen `PhysicsVariant`, then calls
+``stepSimulation`` once for the whole fleet. The loop uses scalar arithmetic
+only: tiny numpy arrays per call would cost more than the physics.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Sequence
+from enum import Enum
+
+import pybullet as p
+
+from sitl.aero import drag_force, ground_effect
+from sitl.vehicle_models import GRAVITY_MPS2, VehicleModel
+
+logger = logging.getLogger(__name__)
+
+SPIN_CCW = (1.0, 1.0, -1.0, -1.0)
+"""Spin direction of rotors 0..3 seen from above (+1 counter-clockwise)."""
+
+
+class PhysicsVariant(Enum):
+    """Which effects the physics step models on top of rigid-body dynamics."""
+
+    PYB = "pyb"
+    """Rotor thrust and torque only."""
+    PYB_DRAG = "pyb_drag"
+    """Plus airframe drag (the default)."""
+    PYB_GND_DRAG = "pyb_gnd_drag"
+    """Plus airframe drag and ground effect."""
+
+
+def rotor_positions(arm_m: float) -> tuple[tuple[float, float], ...]:
+    """Rotor (x, y) positions [m; body FLU] in ArduCopter X order.
+
+    Motor 1 front-right, 2 back-left (both counter-clockwise), 3 front-left,
+    4 back-right (both clockwise), as indices 0..3.
+    """
+    d = arm_m / math.sqrt(2.0)
+    return ((d, -d), (-d, d), (d, d), (-d, -d))
+
+
+def control_ratio(physics_hz: float, control_hz: float) -> int:
+    """Physics steps per control step; raises ValueError unless it is a whole number."""
+    if physics_hz <= 0 or control_hz <= 0:
+        raise ValueError(
+            f"rates must be positive (physics {physics_hz} Hz, control {control_hz} Hz)"
+        )
+    ratio = physics_hz / control_hz
+    if ratio < 1.0 or abs(ratio - round(ratio)) > 1e-9:
+        raise ValueError(
+            f"physics rate {physics_hz} Hz must be a whole multiple of the control rate "
+            f"{control_hz} Hz"
+        )
+    return int(round(ratio))
+
+
+class RigidState:
+    """Kinematic state of one vehicle, refreshed after every physics step.
+
+    Position is the vehicle's ground reference point: the centre of mass
+    lowered by the model's landed centre-of-mass height, so it reads z = 0
+    when the vehicle stands on the ground.
+    """
+
+    __slots__ = ("x", "y", "z", "qx", "qy", "qz", "qw", "vx", "vy", "vz", "p", "q", "r", "rot")
+
+    def __init__(self) -> None:
+        self.x = self.y = self.z = 0.0
+        """Position [m; world ENU]."""
+        self.qx = self.qy = self.qz = 0.0
+        self.qw = 1.0
+        """Attitude quaternion (x, y, z, w) of the FLU body in the ENU world."""
+        self.vx = self.vy = self.vz = 0.0
+        """Velocity [m/s; world ENU]."""
+        self.p = self.q = self.r = 0.0
+        """Body rates [rad/s; body FLU]."""
+        self.rot: list[float] = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]
+        """Body-to-world rotation matrix, row-major."""
+
+    @property
+    def position(self) -> tuple[float, float, float]:
+        """Position [m; world ENU]."""
+        return (self.x, self.y, self.z)
+
+    @property
+    def velocity(self) -> tuple[float, float, float]:
+        """Velocity [m/s; world ENU]."""
+        return (self.vx, self.vy, self.vz)
+
+    @property
+    def yaw(self) -> float:
+        """Heading of body x [rad; counter-clockwise from east]."""
+        return math.atan2(self.rot[3], self.rot[0])
+
+
+def _quat_to_rot(qx: float, qy: float, qz: float, qw: float) -> list[float]:
+    xx, yy, zz = qx * qx, qy * qy, qz * qz
+    xy, xz, yz = qx * qy, qx * qz, qy * qz
+    wx, wy, wz = qw * qx, qw * qy, qw * qz
+    return [
+        1.0 - 2.0 * (yy + zz), 2.0 * (xy - wz), 2.0 * (xz + wy),
+        2.0 * (xy + wz), 1.0 - 2.0 * (xx + zz), 2.0 * (yz - wx),
+        2.0 * (xz - wy), 2.0 * (yz + wx), 1.0 - 2.0 * (xx + yy),
+    ]  # fmt: skip
+
+
+class _Body:
+    __slots__ = ("uid", "model", "rpm", "rpm_cmd", "state", "rotors", "km_over_kf")
+
+    def __init__(self, uid: int, model: VehicleModel) -> None:
+        self.uid = uid
+        self.model = model
+        self.rpm = [0.0, 0.0, 0.0, 0.0]
+        self.rpm_cmd = [0.0, 0.0, 0.0, 0.0]
+        self.state = RigidState()
+        self.rotors = rotor_positions(model.arm_m)
+        self.km_over_kf = model.km / model.kf
+
+
+class World:
+    """One PyBullet world holding every simulated vehicle.
+
+    Args:
+        physics_hz: Physics step rate [Hz].
+        variant: Aerodynamic effects to model.
+        gui: Open the PyBullet GUI instead of the headless DIRECT client.
+    """
+
+    def __init__(
+        self,
+        physics_hz: float = 240.0,
+        variant: PhysicsVariant = PhysicsVariant.PYB_DRAG,
+        gui: bool = False,
+    ) -> None:
+        self.dt = 1.0 / physics_hz
+        """Physics step [s]."""
+        self.variant = variant
+        self.client: int = p.connect(p.GUI if gui else p.DIRECT)
+        self._gui = gui
+        self._bodies: list[_Body] = []
+        cid = self.client
+        p.setGravity(0.0, 0.0, -GRAVITY_MPS2, physicsClientId=cid)
+        p.setTimeStep(self.dt, physicsClientId=cid)
+        plane = p.createCollisionShape(p.GEOM_PLANE, physicsClientId=cid)
+        self.ground = p.createMultiBody(0.0, plane, physicsClientId=cid)
+        logger.debug("PyBullet client %d at %.0f Hz, %s", cid, physics_hz, variant.value)
+
+    def add_vehicle(
+        self, model: VehicleModel, position_enu: Sequence[float], yaw_enu: float = 0.0
+    ) -> int:
+        """Create a vehicle body standing at `position_enu` [m]; returns its index."""
+        cid = self.client
+        shape = p.createCollisionShape(
+            p.GEOM_BOX, halfExtents=list(model.half_extents_m), physicsClientId=cid
+        )
+        visual = -1
+        if self._gui:
+            visual = p.createVisualShape(
+                p.GEOM_BOX, halfExtents=list(model.half_extents_m),
+                rgbaColor=[0.2, 0.4, 0.9, 1.0], physicsClientId=cid,
+            )  # fmt: skip
+        x, y, z = position_enu
+        uid = p.createMultiBody(
+            baseMass=model.mass_kg,
+            baseCollisionShapeIndex=shape,
+            baseVisualShapeIndex=visual,
+            basePosition=[x, y, z + model.com_height_m],
+            baseOrientation=p.getQuaternionFromEuler([0.0, 0.0, yaw_enu]),
+            physicsClientId=cid,
+        )
+        p.changeDynamics(
+            uid, -1, localInertiaDiagonal=[model.ixx, model.iyy, model.izz],
+            linearDamping=0.0, angularDamping=0.0, physicsClientId=cid,
+        )  # fmt: skip
+        body = _Body(uid, model)
+        self._bodies.append(body)
+        self._read_state(body)
+        return len(self._bodies) - 1
+
+    def reset_vehicle(
+        self, index: int, position_enu: Sequence[float], yaw_enu: float = 0.0
+    ) -> None:
+        """Put a vehicle back at rest at `position_enu` [m] with motors stopped."""
+        body = self._bodies[index]
+        x, y, z = position_enu
+        cid = self.client
+        p.resetBasePositionAndOrientation(
+            body.uid, [x, y, z + body.model.com_height_m],
+            p.getQuaternionFromEuler([0.0, 0.0, yaw_enu]), physicsClientId=cid,
+        )  # fmt: skip
+        p.resetBaseVelocity(body.uid, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], physicsClientId=cid)
+        body.rpm = [0.0, 0.0, 0.0, 0.0]
+        body.rpm_cmd = [0.0, 0.0, 0.0, 0.0]
+        self._read_state(body)
+
+    def __len__(self) -> int:
+        return len(self._bodies)
+
+    def state(self, index: int) -> RigidState:
+        """Latest state of vehicle `index` (a live object, updated every step)."""
+        return self._bodies[index].state
+
+    def motor_speeds(self, index: int) -> tuple[float, ...]:
+        """Actual motor speeds [rpm] of vehicle `index`, after the motor lag."""
+        return tuple(self._bodies[index].rpm)
+
+    def set_motor_speeds(self, index: int, rpm: Sequence[float]) -> None:
+        """Command the four motor speeds [rpm] of vehicle `index` (clipped to the model)."""
+        body = self._bodies[index]
+        top = body.model.max_rpm
+        body.rpm_cmd = [min(max(float(w), 0.0), top) for w in rpm]
+
+    def step(self) -> None:
+        """Apply rotor and aerodynamic loads to every vehicle and advance one step."""
+        cid = self.client
+        dt = self.dt
+        drag = self.variant is not PhysicsVariant.PYB
+        gnd = self.variant is PhysicsVariant.PYB_GND_DRAG
+        for body in self._bodies:
+            self._apply_loads(body, dt, drag, gnd, cid)
+        p.stepSimulation(physicsClientId=cid)
+        for body in self._bodies:
+            self._read_state(body)
+
+    def _apply_loads(self, body: _Body, dt: float, drag: bool, gnd: bool, cid: int) -> None:
+        m = body.model
+        alpha = min(1.0, dt / m.motor_tau_s)
+        rpm, cmd = body.rpm, body.rpm_cmd
+        thrust = tx = ty = tz = 0.0
+        for i in range(4):
+            w = rpm[i] + alpha * (cmd[i] - rpm[i])
+            rpm[i] = w
+            f = m.kf * w * w
+            rx, ry = body.rotors[i]
+            thrust += f
+            tx += ry * f
+            ty -= rx * f
+            tz -= SPIN_CCW[i] * body.km_over_kf * f
+        s = body.state
+        if gnd:
+            gain = ground_effect(s.z, m.rotor_radius_m)
+            thrust, tx, ty = thrust * gain, tx * gain, ty * gain
+        r = s.rot
+        fx, fy, fz = thrust * r[2], thrust * r[5], thrust * r[8]
+        if drag:
+            dx, dy, dz = drag_force(s.vx, s.vy, s.vz, m.drag_lin, m.drag_quad)
+            fx, fy, fz = fx + dx, fy + dy, fz + dz
+        com = [s.x, s.y, s.z + m.com_height_m]
+        p.applyExternalForce(body.uid, -1, [fx, fy, fz], com, p.WORLD_FRAME, physicsClientId=cid)
+        torque = [
+            r[0] * tx + r[1] * ty + r[2] * tz,
+            r[3] * tx + r[4] * ty + r[5] * tz,
+            r[6] * tx + r[7] * ty + r[8] * tz,
+        ]
+        p.applyExternalTorque(body.uid, -1, torque, p.WORLD_FRAME, physicsClientId=cid)
+
+    def _read_state(self, body: _Body) -> None:
+        cid = self.client
+        pos, orn = p.getBasePositionAndOrientation(body.uid, physicsClientId=cid)
+        lin, ang = p.getBaseVelocity(body.uid, physicsClientId=cid)
+        s = body.state
+        s.x, s.y, s.z = pos[0], pos[1], pos[2] - body.model.com_height_m
+        s.qx, s.qy, s.qz, s.qw = orn
+        s.vx, s.vy, s.vz = lin
+        r = _quat_to_rot(orn[0], orn[1], orn[2], orn[3])
+        s.rot = r
+        wx, wy, wz = ang
+        s.p = r[0] * wx + r[3] * wy + r[6] * wz
+        s.q = r[1] * wx + r[4] * wy + r[7] * wz
+        s.r = r[2] * wx + r[5] * wy + r[8] * wz
+
+    def close(self) -> None:
+        """Disconnect the PyBullet client (idempotent)."""
+        if self.client >= 0:
+            try:
+                p.disconnect(physicsClientId=self.client)
+            except p.error:
+                logger.debug("PyBullet client %d already gone", self.client)
+            self.client = -1

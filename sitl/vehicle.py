@@ -1,0 +1,64 @@
+"""One simulated vehicle: physics body, battery, parameters, state machine, autopilot."""
+
+from __future__ import annotations
+
+from sitl.autopilot import Autopilot, Vec3
+from sitl.battery import Battery
+from sitl.copter import Copter
+from sitl.params import ParamTable
+from sitl.physics import RigidState, World
+from sitl.vehicle_models import VehicleModel
+
+
+class SimVehicle:
+    """Everything one MAVLink system id owns inside the shared world.
+
+    Args:
+        sysid: MAVLink system id.
+        model: Airframe.
+        world: The shared physics world (the body is added to it).
+        spawn_enu: Where the vehicle starts and RTL returns to [m; ENU].
+        control_dt: Control period [s].
+    """
+
+    def __init__(
+        self, sysid: int, model: VehicleModel, world: World, spawn_enu: Vec3, control_dt: float
+    ) -> None:
+        self.sysid = sysid
+        self.model = model
+        self.world = world
+        self.spawn_enu = spawn_enu
+        self.control_dt = control_dt
+        self.index = world.add_vehicle(model, spawn_enu)
+        self.params = ParamTable(sysid, model)
+        self.battery = Battery(model.battery)
+        self.copter = Copter(self.params, self.battery, spawn_enu)
+        self.autopilot = Autopilot(model, control_dt)
+        self._hover_w2 = 4.0 * model.hover_rpm**2
+        self._engaged = False
+
+    @property
+    def state(self) -> RigidState:
+        """Latest kinematic state (ground reference point, ENU)."""
+        return self.world.state(self.index)
+
+    @property
+    def thrust_ratio(self) -> float:
+        """Total rotor thrust over the hover thrust [-]."""
+        return sum(w * w for w in self.world.motor_speeds(self.index)) / self._hover_w2
+
+    def control_step(self, now: float) -> None:
+        """Run the state machine and the autopilot once; command the motors."""
+        s = self.state
+        target = self.copter.update(s, now, self.control_dt)
+        if target is None:
+            self._engaged = False
+            idle = self.model.idle_rpm if self.copter.armed else 0.0
+            rpm = [idle, idle, idle, idle]
+        else:
+            if not self._engaged:
+                self.autopilot.reset()
+                self._engaged = True
+            rpm = self.autopilot.update(s, target)
+        self.world.set_motor_speeds(self.index, rpm)
+        self.battery.update(self.thrust_ratio, self.control_dt)
