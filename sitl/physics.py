@@ -188,9 +188,13 @@ class World:
         return len(self._bodies) - 1
 
     def reset_vehicle(
-        self, index: int, position_enu: Sequence[float], yaw_enu: float = 0.0
+        self,
+        index: int,
+        position_enu: Sequence[float],
+        yaw_enu: float = 0.0,
+        motor_rpm: float = 0.0,
     ) -> None:
-        """Put a vehicle back at rest at `position_enu` [m] with motors stopped."""
+        """Put a vehicle back at `position_enu` [m], still, all motors at `motor_rpm`."""
         body = self._bodies[index]
         x, y, z = position_enu
         cid = self.client
@@ -199,12 +203,16 @@ class World:
             p.getQuaternionFromEuler([0.0, 0.0, yaw_enu]), physicsClientId=cid,
         )  # fmt: skip
         p.resetBaseVelocity(body.uid, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], physicsClientId=cid)
-        body.rpm = [0.0, 0.0, 0.0, 0.0]
-        body.rpm_cmd = [0.0, 0.0, 0.0, 0.0]
+        body.rpm = [motor_rpm] * 4
+        body.rpm_cmd = [motor_rpm] * 4
         self._read_state(body)
 
     def __len__(self) -> int:
         return len(self._bodies)
+
+    def body_id(self, index: int) -> int:
+        """PyBullet body unique id of vehicle `index` (for direct PyBullet access)."""
+        return self._bodies[index].uid
 
     def state(self, index: int) -> RigidState:
         """Latest state of vehicle `index` (a live object, updated every step)."""

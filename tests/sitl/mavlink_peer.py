@@ -1,0 +1,73 @@
+"""A loopback MAVLink 2 peer for tests, built on pymavlink's codec and a UDP socket."""
+
+from __future__ import annotations
+
+import socket
+import time
+from collections.abc import Callable
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+from pymavlink.dialects.v20.ardupilotmega import MAVLink_message
+
+Address = tuple[str, int]
+
+
+class MavlinkPeer:
+    """Plays the ground station: system 255, component 190, on a free local port."""
+
+    def __init__(self, sysid: int = 255, compid: int = 190) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.settimeout(0.05)
+        self.port: int = self.sock.getsockname()[1]
+        self.mav = mavlink2.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+        self.mav.robust_parsing = True
+        self.latest: dict[tuple[int, str], MAVLink_message] = {}
+
+    def send(self, msg: MAVLink_message, addr: Address) -> None:
+        self.sock.sendto(msg.pack(self.mav), addr)
+        self.mav.seq = (self.mav.seq + 1) % 256
+
+    def send_raw(self, data: bytes, addr: Address) -> None:
+        self.sock.sendto(data, addr)
+
+    def recv_one(self) -> list[MAVLink_message]:
+        try:
+            data, _ = self.sock.recvfrom(65535)
+        except TimeoutError:
+            return []
+        msgs = [m for m in (self.mav.parse_buffer(data) or []) if m.get_type() != "BAD_DATA"]
+        for m in msgs:
+            self.latest[(m.get_srcSystem(), m.get_type())] = m
+        return msgs
+
+    def wait_for(
+        self,
+        kind: str,
+        sysid: int | None = None,
+        cond: Callable[[MAVLink_message], bool] = lambda _m: True,
+        timeout_s: float = 5.0,
+    ) -> MAVLink_message:
+        """The first message of type `kind` (from `sysid`) satisfying `cond`; bounded wait."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            for m in self.recv_one():
+                if m.get_type() != kind or (sysid is not None and m.get_srcSystem() != sysid):
+                    continue
+                if cond(m):
+                    return m
+        raise TimeoutError(f"no {kind} from {sysid} matching in {timeout_s} s")
+
+    def command(
+        self, addr: Address, sysid: int, command: int, *params: float, timeout_s: float = 5.0
+    ) -> int:
+        """Send COMMAND_LONG and return the MAV_RESULT of its COMMAND_ACK."""
+        p = list(params) + [0.0] * (7 - len(params))
+        self.send(self.mav.command_long_encode(sysid, 1, command, 0, *p), addr)
+        ack = self.wait_for(
+            "COMMAND_ACK", sysid, lambda m: m.command == command, timeout_s=timeout_s
+        )
+        return int(ack.result)
+
+    def close(self) -> None:
+        self.sock.close()
