@@ -45,6 +45,7 @@ _BUILTIN = (
     "sequential", "hungarian", "random_assign", "round_robin", "ga", "pso", "mopso", "game",
     "reference", "lns", "mtsp",
 )
+"""Modules of the built-in allocators, imported (and so registered) on first use."""
 
 
 def register(name: str) -> Callable[[AllocatorFn], AllocatorFn]:
@@ -91,8 +92,4 @@ def _load_builtin() -> None:
     import importlib
 
     for module in _BUILTIN:
-        try:
-            importlib.import_module(f"missions.allocators.{module}")
-        except ModuleNotFoundError as error:
-            if error.name != f"missions.allocators.{module}":
-                raise
+        importlib.import_module(f"missions.allocators.{module}")
