@@ -44,6 +44,10 @@ class Target:
     """Horizontal speed cap below the model's own [m/s]; None: the model's."""
 
 
+def _clamp(x: float, bound: float) -> float:
+    return -bound if x < -bound else (bound if x > bound else x)
+
+
 def sqrt_controller(error: float, kp: float, accel: float) -> float:
     """Velocity that closes `error` [m]: linear near zero, sqrt(2 a d) far away."""
     linear = accel / (kp * kp)
@@ -66,6 +70,8 @@ class Autopilot:
         self.dt = dt
         self.mixer = Mixer(model)
         self._a_max_xy = GRAVITY_MPS2 * math.tan(model.limits.max_tilt_rad)
+        self._tan_tilt = math.tan(model.limits.max_tilt_rad)
+        self._ff_gain = min(1.0, dt / 0.05)
         self.reset()
 
     def reset(self, yaw: float | None = None) -> None:
@@ -130,13 +136,13 @@ class Autopilot:
             k = self._a_max_xy / a_xy
             ax, ay = ax * k, ay * k
         sat_z = abs(az) > lim.max_accel_z_mps2
-        az = min(max(az, -lim.max_accel_z_mps2), lim.max_accel_z_mps2)
+        az = _clamp(az, lim.max_accel_z_mps2)
         imax = g.vel_i_max
         if not sat_xy:
-            self._ix = min(max(self._ix + g.vel_i_xy * ex * dt, -imax), imax)
-            self._iy = min(max(self._iy + g.vel_i_xy * ey * dt, -imax), imax)
+            self._ix = _clamp(self._ix + g.vel_i_xy * ex * dt, imax)
+            self._iy = _clamp(self._iy + g.vel_i_xy * ey * dt, imax)
         if not sat_z:
-            self._iz = min(max(self._iz + g.vel_i_z * ez * dt, -imax), imax)
+            self._iz = _clamp(self._iz + g.vel_i_z * ez * dt, imax)
         return (ax, ay, az)
 
     def _accel_feed_forward(self, vx: float, vy: float, vz: float) -> Vec3:
@@ -144,11 +150,12 @@ class Autopilot:
         prev, self._v_prev = self._v_prev, (vx, vy, vz)
         if prev is None:
             return self._a_ff
-        k = min(1.0, self.dt / 0.05)
-        a = self._a_ff
-        self._a_ff = tuple(  # type: ignore[assignment]
-            a[i] + k * ((v - prev[i]) / self.dt - a[i]) for i, v in enumerate((vx, vy, vz))
-        )
+        k, inv_dt = self._ff_gain, 1.0 / self.dt
+        ax, ay, az = self._a_ff
+        ax += k * ((vx - prev[0]) * inv_dt - ax)
+        ay += k * ((vy - prev[1]) * inv_dt - ay)
+        az += k * ((vz - prev[2]) * inv_dt - az)
+        self._a_ff = (ax, ay, az)
         return self._a_ff
 
     def _attitude_and_rates(
@@ -158,7 +165,7 @@ class Autopilot:
         fx, fy = m.mass_kg * ax, m.mass_kg * ay
         fz = max(m.mass_kg * (GRAVITY_MPS2 + az), 0.1 * m.weight_n)
         f_xy = math.hypot(fx, fy)
-        f_xy_max = fz * math.tan(lim.max_tilt_rad)
+        f_xy_max = fz * self._tan_tilt
         if f_xy > f_xy_max:
             fx, fy = fx * f_xy_max / f_xy, fy * f_xy_max / f_xy
         norm = math.sqrt(fx * fx + fy * fy + fz * fz)
@@ -178,9 +185,9 @@ class Autopilot:
         e_roll, e_pitch = 0.5 * (m21 - m12), 0.5 * (m02 - m20)
         e_yaw = wrap_pi(yaw_sp - s.yaw)
         rmax, ymax = lim.max_rate_tilt_radps, lim.max_rate_yaw_radps
-        wx = min(max(-g.att_p_tilt * e_roll, -rmax), rmax)
-        wy = min(max(-g.att_p_tilt * e_pitch, -rmax), rmax)
-        wz = min(max(g.att_p_yaw * e_yaw + yaw_rate_ff, -ymax), ymax)
+        wx = _clamp(-g.att_p_tilt * e_roll, rmax)
+        wy = _clamp(-g.att_p_tilt * e_pitch, rmax)
+        wz = _clamp(g.att_p_yaw * e_yaw + yaw_rate_ff, ymax)
         p, q, rr = s.p, s.q, s.r
         tx = m.ixx * g.rate_p_tilt * (wx - p) + (m.izz - m.iyy) * q * rr
         ty = m.iyy * g.rate_p_tilt * (wy - q) + (m.ixx - m.izz) * rr * p

@@ -46,7 +46,11 @@ class Mixer:
                 scale = min(scale, max(0.0, (hi - b) / y))
             elif y < 0.0 and b + y < lo:
                 scale = min(scale, max(0.0, (lo - b) / y))
-        return [min(max(b + scale * y, lo), hi) for b, y in zip(base, yaw, strict=True)]
+        out = []
+        for b, y in zip(base, yaw, strict=True):
+            f = b + scale * y
+            out.append(lo if f < lo else (hi if f > hi else f))
+        return out
 
     def motor_speeds(self, thrust: float, tx: float, ty: float, tz: float) -> list[float]:
         """Motor speeds [rpm] producing the requested thrust and torques."""

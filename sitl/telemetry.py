@@ -71,6 +71,7 @@ class Telemetry:
         }
         self._interval: dict[int, float] = {}
         self._next: dict[int, float] = {}
+        self._earliest = 0.0
         for msg_id, hz in DEFAULT_RATES_HZ.items():
             self.set_interval(msg_id, 1.0 / hz, now=0.0)
 
@@ -84,6 +85,7 @@ class Telemetry:
         else:
             self._interval[msg_id] = interval_s
             self._next[msg_id] = now
+        self._earliest = min(self._next.values(), default=float("inf"))
         return True
 
     def default_interval(self, msg_id: int) -> float | None:
@@ -98,6 +100,8 @@ class Telemetry:
     def due(self, now: float) -> list[Message]:
         """Messages whose time has come at sim time `now` [s]."""
         out: list[Message] = []
+        if now + 1e-9 < self._earliest:
+            return out
         boot_ms = int(now * 1000.0)
         for msg_id, t in self._next.items():
             if now + 1e-9 < t:
@@ -106,6 +110,7 @@ class Telemetry:
             nxt = t + interval
             self._next[msg_id] = nxt if nxt > now else now + interval
             out.append(self.builders[msg_id](boot_ms))
+        self._earliest = min(self._next.values(), default=float("inf"))
         return out
 
     def build(self, msg_id: int, time_boot_ms: int) -> Message | None:
