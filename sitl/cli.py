@@ -51,6 +51,15 @@ def _speedup(text: str) -> float:
     return value
 
 
+class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Shows defaults, except the None/False of options whose help says it all."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        if action.default is None or action.default is False:
+            return action.help or ""
+        return super()._get_help_string(action) or ""
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser (shared with ``swarmlink sitl``)."""
     home = DEFAULT_HOME
@@ -58,7 +67,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="sitl",
         description="Simulated ArduCopter quadrotors in one PyBullet world, one MAVLink 2 "
         "UDP endpoint per vehicle.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=_HelpFormatter,
     )
     ap.add_argument("-n", "--vehicles", type=int, default=6, help="number of vehicles")
     ap.add_argument(
@@ -102,7 +111,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--home",
         type=_home,
         metavar="LAT,LON,ALT",
-        default=Home(home.lat_deg, home.lon_deg, home.alt_m),
+        default=f"{home.lat_deg},{home.lon_deg},{home.alt_m}",
         help="geodetic origin of the shared local NED frame (deg, deg, m AMSL)",
     )
     ap.add_argument(
