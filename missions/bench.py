@@ -1,0 +1,128 @@
+"""The allocation benchmark: every allocator on the paper's scales, and waypoint pools.
+
+Per scale and seed one instance (:func:`missions.scenarios.paper_scenario`);
+every method gets the same wall-clock budget (``time_limits``, per scale),
+except ``reference``, the yardstick, which gets ``reference_limits``. Gaps
+are measured on the positive score ``S = U + alpha + beta`` (in [0, 1], see
+:mod:`missions.metrics`): ``gap_ref`` against the reference's plan,
+``gap_best`` against the best plan any method found for that instance.
+Completion is reported absolute and relative to the most tasks any method
+completed (the reference's maximum, proven where ``max_done_proven``).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import statistics
+from pathlib import Path
+from typing import Any
+
+from tqdm import tqdm
+
+from missions.allocators import allocate, allocator_names
+from missions.bench_report import pool_table, scatter, summary_table
+from missions.metrics import WEIGHTS
+from missions.scenarios import paper_scenario, waypoint_pool
+
+log = logging.getLogger(__name__)
+
+TIME_LIMITS = {"small": 1.0, "medium": 1.0, "large": 5.0}
+"""Budget of every method per scale [s]."""
+REFERENCE_LIMITS = {"small": 10.0, "medium": 20.0, "large": 30.0}
+"""Budget of the reference solver per scale [s]."""
+POOL_SIZES = (20, 60, 100, 200, 500)
+POOL_METHODS = ("mtsp", "mtsp_makespan", "hungarian", "sequential")
+POOL_ONLY = {"mtsp", "mtsp_makespan"}
+KEYS = ("matching_degree", "matching_degree_done", "total_distance_m", "makespan_s",
+        "total_time_s", "completion_rate", "utility", "wall_time_s")
+
+
+def _score(metrics: dict[str, Any]) -> float:
+    return metrics["utility"] + WEIGHTS.alpha + WEIGHTS.beta
+
+
+def run_instance(scale: str, seed: int, methods: list[str], limit_s: float,
+                 reference_s: float) -> list[dict[str, Any]]:
+    """Run every method on one instance; rows with metrics, info and gaps."""
+    mission = paper_scenario(scale, seed)
+    rows = []
+    for method in methods:
+        budget = reference_s if method == "reference" else limit_s
+        plan = allocate(mission, method, seed=seed, time_limit_s=budget)
+        rows.append({"scale": scale, "seed": seed, "method": method,
+                     **plan.metrics, "info": plan.info})
+    best = max(rows, key=lambda r: (r["tasks_done"], r["utility"]))
+    ref = next((r for r in rows if r["method"] == "reference"), None)
+    max_done = max(r["tasks_done"] for r in rows)
+    for r in rows:
+        r["completion_rel"] = r["tasks_done"] / max_done if max_done else 1.0
+        r["gap_best"] = 100 * (_score(best) - _score(r)) / _score(best)
+        if ref is not None:
+            r["gap_ref"] = 100 * (_score(ref) - _score(r)) / _score(ref)
+    return rows
+
+
+def summarise(rows: list[dict[str, Any]]) -> dict[str, dict[str, dict[str, float]]]:
+    """Per scale and method: mean and sd of each metric, and shares."""
+    out: dict[str, dict[str, dict[str, float]]] = {}
+    for scale in dict.fromkeys(r["scale"] for r in rows):
+        for method in dict.fromkeys(r["method"] for r in rows):
+            group = [r for r in rows if r["scale"] == scale and r["method"] == method]
+            if not group:
+                continue
+            stats: dict[str, float] = {"runs": len(group)}
+            for key in (*KEYS, "completion_rel", "gap_ref", "gap_best"):
+                values = [float(r[key]) for r in group if key in r]
+                if values:
+                    stats[key] = statistics.fmean(values)
+                    stats[key + "_sd"] = statistics.stdev(values) if len(values) > 1 else 0.0
+            stats["constraints_ok_share"] = statistics.fmean(
+                float(r["constraints_ok"]) for r in group)
+            out.setdefault(scale, {})[method] = stats
+    return out
+
+
+def run_pool_benchmark(sizes: tuple[int, ...] = POOL_SIZES, seeds: int = 3,
+                       vehicles: int = 5, time_limit_s: float = 5.0,
+                       progress: bool = True) -> list[dict[str, Any]]:
+    """mtsp against hungarian and sequential on plain waypoint pools."""
+    rows = []
+    jobs = [(n, s) for n in sizes for s in range(seeds)]
+    for n, seed in tqdm(jobs, desc="pools", disable=not progress):
+        mission = waypoint_pool(n, vehicles, seed)
+        for method in POOL_METHODS:
+            plan = allocate(mission, method, seed=seed, time_limit_s=time_limit_s)
+            rows.append({"waypoints": n, "seed": seed, "method": method, **plan.metrics})
+    return rows
+
+
+def run_allocation_benchmark(
+    out_dir: Path, seeds: int = 10, scales: tuple[str, ...] = ("small", "medium", "large"),
+    methods: list[str] | None = None, time_limit_s: float | None = None,
+    progress: bool = True, reference_time_s: float | None = None, pool_seeds: int = 3,
+    pool_sizes: tuple[int, ...] = POOL_SIZES,
+) -> dict[str, Any]:
+    """Run the benchmark and write ``allocation.md``, ``allocation.json`` and plots.
+
+    ``time_limit_s`` / ``reference_time_s`` override the per-scale budgets [s];
+    ``pool_seeds = 0`` skips the waypoint-pool part.
+    """
+    out_dir.mkdir(parents=True, exist_ok=True)
+    chosen = methods or [m for m in allocator_names() if m not in POOL_ONLY]
+    rows: list[dict[str, Any]] = []
+    jobs = [(scale, seed) for scale in scales for seed in range(seeds)]
+    for scale, seed in tqdm(jobs, desc="allocation", disable=not progress):
+        limit = time_limit_s if time_limit_s is not None else TIME_LIMITS[scale]
+        ref = reference_time_s if reference_time_s is not None else REFERENCE_LIMITS[scale]
+        rows += run_instance(scale, seed, chosen, limit, ref)
+    pools = run_pool_benchmark(pool_sizes, pool_seeds, progress=progress) if pool_seeds else []
+    result = {"summary": summarise(rows), "runs": rows, "pools": pools,
+              "budgets": {"methods_s": time_limit_s or TIME_LIMITS,
+                          "reference_s": reference_time_s or REFERENCE_LIMITS}}
+    (out_dir / "allocation.json").write_text(json.dumps(result, indent=1, default=str))
+    table = summary_table(result["summary"]) + "\n" + pool_table(pools)
+    (out_dir / "allocation.md").write_text(table)
+    scatter(rows, out_dir)
+    log.info("benchmark written to %s", out_dir)
+    return result

@@ -1,0 +1,79 @@
+"""Tables and plots of the allocation benchmark (markdown, matplotlib Agg)."""
+
+from __future__ import annotations
+
+import statistics
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+COLUMNS = (("matching_degree", "matching", 3), ("total_distance_m", "range [m]", 1),
+           ("makespan_s", "makespan [s]", 1), ("total_time_s", "total time [s]", 1),
+           ("completion_rate", "completion", 3), ("completion_rel", "compl./max", 3),
+           ("wall_time_s", "wall [s]", 2), ("gap_ref", "gap ref [%]", 2),
+           ("gap_best", "gap best [%]", 2))
+
+
+def _cell(stats: dict[str, float], key: str, digits: int) -> str:
+    if key not in stats:
+        return "-"
+    return f"{stats[key]:.{digits}f} ± {stats[key + '_sd']:.{digits}f}"
+
+
+def summary_table(summary: dict[str, dict[str, dict[str, float]]]) -> str:
+    """Markdown: one table per scale, one row per method (mean ± sd)."""
+    lines = []
+    for scale, methods in summary.items():
+        runs = int(next(iter(methods.values()))["runs"])
+        lines += [f"### {scale} ({runs} seeds)", "",
+                  "| method | " + " | ".join(c[1] for c in COLUMNS) + " | all constraints |",
+                  "|---" * (len(COLUMNS) + 2) + "|"]
+        for method, stats in methods.items():
+            cells = [_cell(stats, key, digits) for key, _, digits in COLUMNS]
+            share = f"{100 * stats['constraints_ok_share']:.0f}%"
+            lines.append(f"| {method} | " + " | ".join(cells) + f" | {share} |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def pool_table(pools: list[dict[str, Any]]) -> str:
+    """Markdown: mean total distance and makespan per pool size and method."""
+    if not pools:
+        return ""
+    methods = list(dict.fromkeys(r["method"] for r in pools))
+    lines = ["### waypoint pools (total distance [m] / makespan [s] / wall [s], mean)", "",
+             "| waypoints | " + " | ".join(methods) + " |", "|---" * (len(methods) + 1) + "|"]
+    for n in dict.fromkeys(r["waypoints"] for r in pools):
+        cells = []
+        for m in methods:
+            group = [r for r in pools if r["waypoints"] == n and r["method"] == m]
+            dist = statistics.fmean(r["total_distance_m"] for r in group)
+            span = statistics.fmean(r["makespan_s"] for r in group)
+            wall = statistics.fmean(r["wall_time_s"] for r in group)
+            cells.append(f"{dist:.0f} / {span:.0f} / {wall:.2f}")
+        lines.append(f"| {n} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def scatter(rows: list[dict[str, Any]], out_dir: Path) -> list[Path]:
+    """The paper's range-time scatter, one PNG per scale, one point per run."""
+    paths = []
+    for scale in dict.fromkeys(r["scale"] for r in rows):
+        fig, ax = plt.subplots(figsize=(7, 5))
+        for method in dict.fromkeys(r["method"] for r in rows):
+            group = [r for r in rows if r["scale"] == scale and r["method"] == method]
+            ax.scatter([r["total_distance_m"] for r in group],
+                       [r["total_time_s"] for r in group], label=method, s=14)
+        ax.set_xlabel("total range [m]")
+        ax.set_ylabel("total time [s]")
+        ax.set_title(f"range vs time, {scale}")
+        ax.legend(fontsize=7)
+        path = out_dir / f"range_time_{scale}.png"
+        fig.savefig(path, dpi=120, bbox_inches="tight")
+        plt.close(fig)
+        paths.append(path)
+    return paths

@@ -1,0 +1,92 @@
+"""Command-line subcommands of the missions package (the presentation layer).
+
+``add_subcommands(subparsers)`` adds ``allocators``, ``allocate`` and
+``bench allocation`` to any argparse program; each parser's ``func`` takes
+the parsed arguments and returns an exit code.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from missions.allocators import allocate, allocator_names
+from missions.scenarios import load_mission
+
+
+def cmd_allocators() -> str:
+    """The registered methods, one per line."""
+    return "\n".join(allocator_names())
+
+
+def cmd_allocate(path: Path, method: str, seed: int = 0, time_limit_s: float | None = None) -> str:
+    """The plan for the mission in ``path`` as JSON (routes with times, and metrics)."""
+    plan = allocate(load_mission(path), method, seed=seed, time_limit_s=time_limit_s)
+    return plan.model_dump_json(indent=2)
+
+
+def _allocators(args: argparse.Namespace) -> int:
+    print(cmd_allocators())
+    return 0
+
+
+def _allocate(args: argparse.Namespace) -> int:
+    try:
+        print(cmd_allocate(Path(args.mission), args.method, args.seed, args.time_limit))
+    except (KeyError, ValueError, OSError) as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    return 0
+
+
+def _bench(args: argparse.Namespace) -> int:
+    from missions.bench import run_allocation_benchmark
+
+    result = run_allocation_benchmark(
+        Path(args.out), seeds=args.seeds, scales=tuple(args.scales),
+        methods=args.methods, time_limit_s=args.time_limit,
+        reference_time_s=args.reference_time_limit, pool_seeds=args.pool_seeds,
+        progress=not args.no_progress)
+    print((Path(args.out) / "allocation.md").read_text())
+    print(json.dumps({"runs": len(result["runs"]), "out": args.out}))
+    return 0
+
+
+def add_subcommands(subparsers: argparse._SubParsersAction) -> None:
+    """Register ``allocators``, ``allocate`` and ``bench allocation``."""
+    p = subparsers.add_parser("allocators", help="list the registered allocation methods")
+    p.set_defaults(func=_allocators)
+    p = subparsers.add_parser("allocate", help="plan a mission JSON file, print the plan")
+    p.add_argument("mission", help="path of a mission JSON file")
+    p.add_argument("--method", default="lns", help="allocator name (see `allocators`)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--time-limit", type=float, default=None, help="wall-clock budget [s]")
+    p.set_defaults(func=_allocate)
+    bench = subparsers.add_parser("bench", help="benchmarks")
+    kinds = bench.add_subparsers(dest="bench_kind", required=True)
+    p = kinds.add_parser("allocation", help="every allocator on the paper's scales")
+    p.add_argument("--out", default="benchmarks/allocation")
+    p.add_argument("--seeds", type=int, default=10)
+    p.add_argument("--scales", nargs="+", default=["small", "medium", "large"])
+    p.add_argument("--methods", nargs="+", default=None)
+    p.add_argument("--time-limit", type=float, default=None,
+                   help="budget of every method [s] (default per scale: 1, 1, 5)")
+    p.add_argument("--reference-time-limit", type=float, default=None,
+                   help="budget of the reference [s] (default per scale: 10, 20, 30)")
+    p.add_argument("--pool-seeds", type=int, default=3, help="0 skips the waypoint pools")
+    p.add_argument("--no-progress", action="store_true")
+    p.set_defaults(func=_bench)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Stand-alone entry: ``python -m missions.cli_commands allocators``."""
+    parser = argparse.ArgumentParser(prog="missions")
+    add_subcommands(parser.add_subparsers(dest="command", required=True))
+    args = parser.parse_args(argv)
+    return args.func(args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
