@@ -169,24 +169,33 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(
         level=args.log_level, format="%(asctime)s %(levelname)s %(name)s: %(message)s"
     )
-    try:
-        fleet = Fleet(config_from_args(args))
-    except (FleetError, ValueError) as exc:
-        print(f"sitl: error: {exc}", file=sys.stderr)
-        return EXIT_USAGE
+    fleets: list[Fleet] = []
+    stopping = threading.Event()
 
     def _on_signal(signum: int, _frame: FrameType | None) -> None:
         logger.info("signal %d: shutting down", signum)
-        fleet.stop()
+        stopping.set()
+        for fleet in fleets:
+            fleet.stop()
 
     previous = {}
     if threading.current_thread() is threading.main_thread():
+        # Installed before the fleet is built, so a signal during start-up also ends cleanly.
         previous = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
-        fleet.run(args.duration)
+        try:
+            fleet = Fleet(config_from_args(args))
+        except (FleetError, ValueError) as exc:
+            print(f"sitl: error: {exc}", file=sys.stderr)
+            return EXIT_USAGE
+        fleets.append(fleet)
+        try:
+            if not stopping.is_set():
+                fleet.run(args.duration)
+        finally:
+            fleet.close()
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
-        fleet.close()
     logger.info("stopped at sim time %.1f s", fleet.clock.time_s)
     return 0
