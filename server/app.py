@@ -12,6 +12,7 @@ from contextlib import asynccontextmanager, suppress
 
 from fastapi import FastAPI
 
+from missions.allocators import allocator_names
 from server.api import missions, vehicles
 from server.control import make_controller
 from server.mavlink.commands import Commander
@@ -34,6 +35,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         interrupted = store.mark_interrupted()
         if interrupted:
             log.warning("%d mission(s) from a previous run marked interrupted", interrupted)
+        log.info("allocators: %s", ", ".join(allocator_names()))  # import them before flying
         link = MavlinkLink(settings.system_id, settings.component_id)
         registry = VehicleRegistry()
         link.handlers.append(registry.handle)

@@ -72,8 +72,13 @@ class MissionService:
                     ["body", "targets", i, "position"],
                 )
 
-    def submit(self, mission: Mission, method: str | None, seed: int) -> tuple[int, dict[str, Any]]:
-        """Plan and store ``mission``, then start flying it; returns (id, plan JSON)."""
+    async def submit(
+        self, mission: Mission, method: str | None, seed: int
+    ) -> tuple[int, dict[str, Any]]:
+        """Plan and store ``mission``, then start flying it; returns (id, plan JSON).
+
+        The allocator runs in a worker thread so telemetry keeps flowing while it plans.
+        """
         method = method or self.settings.default_allocator
         if method not in allocator_names():
             raise SubmissionError(
@@ -82,7 +87,7 @@ class MissionService:
                 ["query", "method"],
             )
         self.check_bounds(mission)
-        if self._flying is not None and not self._flying.done():
+        if self._busy():
             raise SubmissionError(409, "a mission is already flying; wait for it to finish")
         alive = {v.system_id: v for v in self.registry.alive(self.settings.vehicle_timeout_s)}
         if not alive:
@@ -95,7 +100,9 @@ class MissionService:
                 409, f"vehicles {missing} are not connected (connected: {sorted(alive) or 'none'})"
             )
         planned = mission.with_positions({k: s.position for k, s in alive.items() if s.position})
-        plan = allocate(planned, method, seed=seed)
+        plan = await asyncio.to_thread(allocate, planned, method, seed=seed)
+        if self._busy():
+            raise SubmissionError(409, "a mission is already flying; wait for it to finish")
         mission_id = self.store.add_mission(
             mission.name, method, mission.model_dump(mode="json"), plan.model_dump(mode="json"), {}
         )
@@ -104,6 +111,9 @@ class MissionService:
         self.store.update(mission_id, progress=progress.snapshot())
         self._flying = asyncio.get_running_loop().create_task(self._fly(planned, progress))
         return mission_id, plan.model_dump(mode="json")
+
+    def _busy(self) -> bool:
+        return self._flying is not None and not self._flying.done()
 
     async def _fly(self, mission: Mission, progress: MissionProgress) -> None:
         try:

@@ -188,14 +188,22 @@ def _wait_for(check: Any, timeout_s: float, what: str) -> None:
 def _follow(client: httpx.Client, mission_id: int, deadline: float) -> dict[str, Any]:
     view = client.get(f"/missions/{mission_id}").json()
     total = view["progress"]["tasks_total"]
-    with tqdm(total=total, desc=f"mission {mission_id}", unit="task", file=sys.stderr) as bar:
+    # On a terminal the bar redraws twice a second; in a log, every 10 s.
+    every = 0.5 if sys.stderr.isatty() else 10.0
+    with tqdm(
+        total=total, desc=f"mission {mission_id}", unit="task", file=sys.stderr, mininterval=every
+    ) as bar:
         while True:
             view = client.get(f"/missions/{mission_id}").json()
             p = view["progress"]
-            bar.n = p["tasks_done"]
             speedup = p["time_s"] / p["wall_s"] if p.get("wall_s") else 0.0
-            bar.set_postfix_str(f"t={p['time_s']:.1f}s x{speedup:.1f} {view['status']}")
+            bar.set_postfix_str(
+                f"mission time {p['time_s']:.1f} s, speed-up x{speedup:.1f}, {view['status']}",
+                refresh=False,
+            )
+            bar.update(p["tasks_done"] - bar.n)
             if view["status"] not in ("planned", "running"):
+                bar.refresh()
                 return view
             if time.monotonic() > deadline:
                 raise RuntimeError(f"mission {mission_id} still {view['status']} at the time limit")

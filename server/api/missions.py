@@ -35,7 +35,7 @@ async def submit_mission(
 ) -> MissionCreated:
     """Validate, plan and start flying a mission."""
     try:
-        mission_id, plan = service.submit(mission, method, seed)
+        mission_id, plan = await service.submit(mission, method, seed)
     except SubmissionError as exc:
         detail: Any = (
             exc.message

@@ -7,6 +7,13 @@ the controller is evaluated once for all flying vehicles and one velocity
 setpoint per vehicle is streamed. A task is done when its vehicle has held
 inside ``radius_m`` for the mission's hold time plus the task's duration,
 measured on the vehicle's clock, after the task's chain predecessor is done.
+
+Vehicles share targets (a strike follows a reconnaissance at the same place),
+so a vehicle whose task is blocked -- its predecessor is not done, or another
+vehicle is at the target -- waits at a stand-off point ``STANDOFF_M`` outside
+the radius on its line of approach. A vehicle whose route is finished flies
+back over its start point at take-off altitude and lands there, so vehicles
+never land on each other at a shared target.
 """
 
 from __future__ import annotations
@@ -22,12 +29,23 @@ import numpy as np
 
 from missions.model import Mission
 from server.control.base import Controller, FleetObservation
-from server.execution.progress import TERMINAL_PHASES, MissionProgress, VehicleProgress
+from server.execution.progress import (
+    TERMINAL_PHASES,
+    MissionProgress,
+    TaskProgress,
+    VehicleProgress,
+)
 from server.mavlink.commands import Commander, CommandError
 from server.mavlink.vehicles import VehicleRegistry
 from server.settings import Settings
 
 log = logging.getLogger(__name__)
+
+STANDOFF_M = 4.0
+"""How far outside the task radius a blocked vehicle waits [m]."""
+OCCUPIED_MARGIN_M = 1.0
+"""Another vehicle this close outside the radius still occupies the target [m]."""
+AIRBORNE = frozenset({"takeoff", "flying", "returning", "landing"})
 
 EventSink = Callable[[MissionProgress, str, int | None, str | None, str], None]
 
@@ -68,6 +86,7 @@ class Executor:
                 self._check_lost(progress)
                 if progress.start_s is None:
                     progress.start_s = now
+                    log.info("mission %d starts at vehicle time %.2f s", progress.mission_id, now)
                 progress.time_s = now - progress.start_s
                 if progress.time_s > self.settings.mission_timeout_s:
                     self._fail_remaining(progress, "mission timed out")
@@ -120,14 +139,14 @@ class Executor:
     def _tick(self, mission: Mission, progress: MissionProgress) -> None:
         for v in progress.vehicles.values():
             self._advance_phase(mission, progress, v)
-        flying = [v for v in progress.vehicles.values() if v.phase == "flying"]
+        flying = [v for v in progress.vehicles.values() if v.phase in ("flying", "returning")]
         if not flying:
             return
         states = [self.registry.vehicles[v.vehicle_id] for v in flying]
         obs = FleetObservation(
             positions=np.array([s.position for s in states]),
             velocities=np.array([s.velocity for s in states]),
-            targets=np.array([progress.tasks[v.current_task].position for v in flying]),  # type: ignore[index]
+            targets=np.array([self._target(progress, v) for v in flying]),
             max_speed_mps=np.array([v.cruise_speed_mps for v in flying]),
         )
         commands = self.controller.setpoints(obs)
@@ -144,23 +163,37 @@ class Executor:
             return
         if v.phase == "takeoff" and state.position[2] >= 0.9 * mission.takeoff_alt_m:
             v.phase = "flying"
-            self._start_task(progress, v, state.time_s)
+            self._start_task(mission, progress, v)
         elif v.phase == "flying":
             self._update_task(mission, progress, v, state.position, state.time_s)
+        elif (
+            v.phase == "returning"
+            and v.aim is not None
+            and math.dist(state.position[:2], v.aim[:2]) <= mission.radius_m
+        ):
+            v.phase = "landing"
+            self._event(progress, "landing", v.vehicle_id, None, "over start point")
+            self._spawn(self._land(progress, v))
         elif v.phase == "landing" and not state.armed:
             v.phase = "landed"
             v.landed_s = state.time_s
             self._event(progress, "landed", v.vehicle_id, None, "disarmed")
 
-    def _start_task(self, progress: MissionProgress, v: VehicleProgress, now: float) -> None:
+    def _target(self, progress: MissionProgress, v: VehicleProgress) -> tuple[float, float, float]:
+        if v.aim is not None:
+            return v.aim
+        return progress.tasks[v.current_task].position  # type: ignore[index]
+
+    def _start_task(self, mission: Mission, progress: MissionProgress, v: VehicleProgress) -> None:
         task_id = v.current_task
+        v.hold_since_s = None
+        v.aim = None
         if task_id is None:
-            v.phase = "landing"
-            self._event(progress, "landing", v.vehicle_id, None, "route finished")
-            self._spawn(self._land(progress, v))
+            v.phase = "returning"
+            v.aim = (v.home[0], v.home[1], mission.takeoff_alt_m)
+            self._event(progress, "returning", v.vehicle_id, None, "route finished")
             return
         progress.tasks[task_id].status = "active"
-        v.hold_since_s = None
 
     def _update_task(
         self,
@@ -171,17 +204,20 @@ class Executor:
         now: float,
     ) -> None:
         task = progress.tasks[v.current_task]  # type: ignore[index]
-        inside = math.dist(position, task.position) <= mission.radius_m
-        if not inside:
+        if self._blocked(mission, progress, v, task):
+            task.status = "waiting"
+            v.hold_since_s = None
+            if v.aim is None:
+                v.aim = _standoff(position, task.position, mission.radius_m + STANDOFF_M)
+            return
+        v.aim = None
+        task.status = "active"
+        if math.dist(position, task.position) > mission.radius_m:
             v.hold_since_s = None
             return
         if task.reached_s is None:
             task.reached_s = now
             self._event(progress, "reached", v.vehicle_id, task.task_id, "")
-        if task.predecessor is not None and progress.tasks[task.predecessor].status != "done":
-            task.status = "waiting"
-            v.hold_since_s = None
-            return
         task.status = "holding"
         if v.hold_since_s is None:
             v.hold_since_s = now
@@ -192,7 +228,24 @@ class Executor:
                 progress, "done", v.vehicle_id, task.task_id, f"held {task.service_s:.1f} s"
             )
             v.cursor += 1
-            self._start_task(progress, v, now)
+            self._start_task(mission, progress, v)
+
+    def _blocked(
+        self, mission: Mission, progress: MissionProgress, v: VehicleProgress, task: TaskProgress
+    ) -> bool:
+        """Whether ``v`` must wait: predecessor not done, or another vehicle at the target."""
+        if task.predecessor is not None and progress.tasks[task.predecessor].status != "done":
+            return True
+        if v.hold_since_s is not None:
+            return False
+        near = mission.radius_m + OCCUPIED_MARGIN_M
+        for other in progress.vehicles.values():
+            state = self.registry.vehicles.get(other.vehicle_id)
+            if other is v or other.phase not in AIRBORNE or state is None or state.position is None:
+                continue
+            if math.dist(state.position, task.position) <= near:
+                return True
+        return False
 
     # --- bookkeeping ----------------------------------------------------------------------
 
@@ -280,3 +333,14 @@ class Executor:
         task = asyncio.get_running_loop().create_task(coro)
         self._pending.add(task)
         task.add_done_callback(self._pending.discard)
+
+
+def _standoff(
+    position: tuple[float, float, float], target: tuple[float, float, float], distance_m: float
+) -> tuple[float, float, float]:
+    """The point ``distance_m`` from ``target`` towards ``position``, at the target's altitude."""
+    dx, dy = position[0] - target[0], position[1] - target[1]
+    norm = math.hypot(dx, dy)
+    if norm < 1e-6:
+        dx, dy, norm = 1.0, 0.0, 1.0
+    return (target[0] + dx / norm * distance_m, target[1] + dy / norm * distance_m, target[2])

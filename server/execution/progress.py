@@ -34,7 +34,7 @@ class TaskProgress:
 
 @dataclass
 class VehicleProgress:
-    """One vehicle's life: preflight -> takeoff -> flying -> landing -> landed.
+    """One vehicle's life: preflight -> takeoff -> flying -> returning -> landing -> landed.
 
     Or ``idle`` (no task), ``lost`` (telemetry stopped), ``failed`` (a command failed).
     """
@@ -42,6 +42,8 @@ class VehicleProgress:
     vehicle_id: int
     route: list[str]
     cruise_speed_mps: float
+    home: Position
+    """Where the vehicle started [m; ENU], where it returns to land."""
     phase: str = "preflight"
     cursor: int = 0
     hold_since_s: float | None = None
@@ -49,6 +51,8 @@ class VehicleProgress:
     takeoff_s: float | None = None
     landed_s: float | None = None
     last_position: Position | None = None
+    aim: Position | None = None
+    """Where to steer instead of the current task (a stand-off point, or home) [m; ENU]."""
     detail: str = ""
 
     @property
@@ -100,6 +104,7 @@ class MissionProgress:
                 vehicle_id=r.vehicle_id,
                 route=[t.task_id for t in r.tasks],
                 cruise_speed_mps=mission.vehicle(r.vehicle_id).cruise_speed_mps,
+                home=mission.vehicle(r.vehicle_id).position or (0.0, 0.0, 0.0),
                 phase="preflight" if r.tasks else "idle",
             )
             for r in plan.routes
