@@ -44,3 +44,32 @@ def test_example_waypoint_mission_flown_end_to_end(stack) -> None:
         for task in route["tasks"]:
             seen = stack.gcs.closest(route["vehicle_id"], tuple(task["position"]))
             assert seen <= radius, (route["vehicle_id"], task["task_id"], seen)
+
+
+HETEROGENEOUS = Path(missions.__file__).parent / "examples" / "heterogeneous_5x5.json"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("stack", [(5, 10.0)], indirect=True)
+def test_heterogeneous_chains_flown_in_order(stack) -> None:
+    """Recon -> strike -> assess at shared targets: chains done in order, every vehicle landed."""
+    mission = json.loads(HETEROGENEOUS.read_text())
+    with httpx.Client(base_url=stack.base, timeout=10) as client:
+        stack.wait_ready(client)
+        reply = client.post("/missions", params={"method": "hungarian"}, json=mission)
+        assert reply.status_code == 201, reply.text
+        mission_id = reply.json()["id"]
+        deadline = time.monotonic() + 240
+        view = client.get(f"/missions/{mission_id}").json()
+        while view["status"] in ("planned", "running") and time.monotonic() < deadline:
+            time.sleep(0.5)
+            view = client.get(f"/missions/{mission_id}").json()
+    assert view["status"] == "completed", (view["progress"], stack.logs())
+    tasks = view["progress"]["tasks"]
+    assert len(tasks) == 15
+    for task in tasks.values():
+        assert task["status"] == "done"
+        if task["predecessor"] is not None:
+            before = tasks[task["predecessor"]]
+            assert before["done_s"] + task["service_s"] <= task["done_s"] + 1e-6
+    assert all(r["phase"] == "landed" for r in view["results"]["vehicles"])
