@@ -5,11 +5,29 @@ from __future__ import annotations
 import json
 import time
 from pathlib import Path
+from typing import Any
 
 import httpx
 import pytest
 
 import missions
+from tests.e2e.conftest import Stack
+
+
+def fly(stack: Stack, client: httpx.Client, mission: dict[str, Any]) -> dict[str, Any]:
+    """Submit ``mission`` once the fleet is up; wait (bounded) until it completes."""
+    stack.wait_ready(client)
+    reply = client.post("/missions", json=mission)
+    assert reply.status_code == 201, reply.text
+    mission_id = reply.json()["id"]
+    deadline = time.monotonic() + 240
+    view = client.get(f"/missions/{mission_id}").json()
+    while view["status"] in ("planned", "running") and time.monotonic() < deadline:
+        time.sleep(0.5)
+        view = client.get(f"/missions/{mission_id}").json()
+    assert view["status"] == "completed", (view["progress"], stack.logs())
+    return view
+
 
 EXAMPLE = Path(missions.__file__).parent / "examples" / "waypoints_6x20.json"
 
@@ -18,16 +36,7 @@ EXAMPLE = Path(missions.__file__).parent / "examples" / "waypoints_6x20.json"
 def test_example_waypoint_mission_flown_end_to_end(stack) -> None:
     mission = json.loads(EXAMPLE.read_text())
     with httpx.Client(base_url=stack.base, timeout=10) as client:
-        stack.wait_ready(client)
-        reply = client.post("/missions", json=mission)
-        assert reply.status_code == 201, reply.text
-        mission_id = reply.json()["id"]
-        deadline = time.monotonic() + 240
-        view = client.get(f"/missions/{mission_id}").json()
-        while view["status"] in ("planned", "running") and time.monotonic() < deadline:
-            time.sleep(0.5)
-            view = client.get(f"/missions/{mission_id}").json()
-        assert view["status"] == "completed", (view["progress"], stack.logs())
+        view = fly(stack, client, mission)
         tasks = view["progress"]["tasks"]
         assert len(tasks) == 20 and all(t["status"] == "done" for t in tasks.values())
         assert all(
@@ -55,16 +64,7 @@ def test_heterogeneous_chains_flown_in_order(stack) -> None:
     """Recon -> strike -> assess at shared targets: chains done in order, every vehicle landed."""
     mission = json.loads(HETEROGENEOUS.read_text())
     with httpx.Client(base_url=stack.base, timeout=10) as client:
-        stack.wait_ready(client)
-        reply = client.post("/missions", params={"method": "hungarian"}, json=mission)
-        assert reply.status_code == 201, reply.text
-        mission_id = reply.json()["id"]
-        deadline = time.monotonic() + 240
-        view = client.get(f"/missions/{mission_id}").json()
-        while view["status"] in ("planned", "running") and time.monotonic() < deadline:
-            time.sleep(0.5)
-            view = client.get(f"/missions/{mission_id}").json()
-    assert view["status"] == "completed", (view["progress"], stack.logs())
+        view = fly(stack, client, mission)
     tasks = view["progress"]["tasks"]
     assert len(tasks) == 15
     for task in tasks.values():
