@@ -13,7 +13,7 @@ from contextlib import asynccontextmanager, suppress
 from fastapi import FastAPI
 
 from missions.allocators import allocator_names
-from server.api import missions, vehicles
+from server.api import missions, plans, vehicles
 from server.control import make_controller
 from server.mavlink.commands import Commander
 from server.mavlink.link import MavlinkLink
@@ -65,6 +65,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     )
     app.include_router(missions.router, prefix="/api/v1")
     app.include_router(vehicles.router, prefix="/api/v1")
+    app.include_router(plans.router, prefix="/api/v1")
     return app
 
 
