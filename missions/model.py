@@ -170,11 +170,16 @@ class Mission(_Strict):
                 return v
         raise KeyError(f"no vehicle {vehicle_id} in mission {self.name!r}")
 
-    def with_positions(self, positions: dict[int, Position]) -> Mission:
-        """A copy whose vehicles without a start position get the given one."""
+    def with_positions(self, positions: dict[int, Position], *, override: bool = False) -> Mission:
+        """A copy with start positions from ``positions``.
+
+        By default only vehicles without a position get one (offline planning);
+        with ``override`` the given positions win (a live fleet, where the
+        reported position is the truth).
+        """
         vehicles = [
-            v if v.position is not None or v.id not in positions
-            else v.model_copy(update={"position": positions[v.id]})
+            v.model_copy(update={"position": positions[v.id]})
+            if v.id in positions and (override or v.position is None) else v
             for v in self.vehicles
         ]
         return self.model_copy(update={"vehicles": vehicles})

@@ -99,12 +99,9 @@ def build_parser() -> argparse.ArgumentParser:
     add_up(sub)
     _add_serve(sub)
     _add_sitl(sub)
-    try:
-        from missions.cli_commands import add_subcommands
-    except ImportError:
-        pass
-    else:
-        add_subcommands(sub)
+    from missions.cli_commands import add_subcommands
+
+    add_subcommands(sub)
     return parser
 
 

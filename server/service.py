@@ -99,7 +99,9 @@ class MissionService:
             raise SubmissionError(
                 409, f"vehicles {missing} are not connected (connected: {sorted(alive) or 'none'})"
             )
-        planned = mission.with_positions({k: s.position for k, s in alive.items() if s.position})
+        planned = mission.with_positions(
+            {k: s.position for k, s in alive.items() if s.position}, override=True
+        )
         plan = await asyncio.to_thread(allocate, planned, method, seed=seed)
         if self._busy():
             raise SubmissionError(409, "a mission is already flying; wait for it to finish")

@@ -126,3 +126,14 @@ def test_unknown_allocator_is_422(client: TestClient, fleet) -> None:
 
 def test_unknown_mission_is_404(client: TestClient) -> None:
     assert client.get("/api/v1/missions/99").status_code == 404
+
+
+def test_live_positions_override_the_submitted_ones(client: TestClient, fleet) -> None:
+    fleet(2)
+    _connected(client, 2)
+    m = _mission()
+    for v in m["vehicles"]:
+        v["position"] = [900.0, 900.0, 0.0]
+    reply = client.post("/api/v1/missions", params={"method": "sequential"}, json=m)
+    assert reply.status_code == 201, reply.text
+    assert reply.json()["plan"]["metrics"]["total_distance_m"] < 200
