@@ -35,6 +35,8 @@ def test_plan_without_vehicles_connected(client: TestClient) -> None:
 
 def test_plan_needs_positions(client: TestClient) -> None:
     mission = json.loads((EXAMPLES / "waypoints_6x20.json").read_text())
+    for v in mission["vehicles"]:
+        del v["position"]
     reply = client.post("/api/v1/plans", json=mission)
     assert reply.status_code == 409
     assert "no position" in reply.json()["detail"]
