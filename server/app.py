@@ -17,6 +17,7 @@ from server.api import missions, plans, vehicles
 from server.control import make_controller
 from server.mavlink.commands import Commander
 from server.mavlink.link import MavlinkLink
+from server.mavlink.tlog import TlogWriter, tlog_path
 from server.mavlink.vehicles import VehicleRegistry
 from server.service import MissionService
 from server.settings import Settings
@@ -39,6 +40,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         link = MavlinkLink(settings.system_id, settings.component_id)
         registry = VehicleRegistry()
         link.handlers.append(registry.handle)
+        tlog = TlogWriter(tlog_path(settings.data_dir)) if settings.tlog else None
+        if tlog is not None:
+            link.handlers.append(tlog)
         await link.open(settings.mavlink)
         commander = Commander(link, registry, settings.command_timeout_s, settings.command_retries)
         service = MissionService(
@@ -55,6 +59,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                 await beat
             await service.stop()
             link.close()
+            if tlog is not None:
+                tlog.close()
             store.close()
 
     app = FastAPI(

@@ -52,6 +52,7 @@ class Settings(BaseSettings):
         "hungarian", description="Allocator used when a mission names none."
     )
     controller: str = Field("guidance", description="Setpoint controller: 'guidance'.")
+    tlog: bool = Field(True, description="Record inbound MAVLink to data_dir/tlogs/*.tlog.")
     log_style: str = Field("plain", pattern="^(plain|json)$", description="Log line format.")
 
     def resolved_database_url(self) -> str:

@@ -12,7 +12,6 @@ import json
 import logging
 import subprocess
 import sys
-import tempfile
 import time
 from contextlib import ExitStack
 from pathlib import Path
@@ -84,9 +83,9 @@ def run_up(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return 2
+    data_dir = args.data_dir or Path("data") / "runs" / time.strftime("%Y%m%d-%H%M%S")
+    data_dir.mkdir(parents=True, exist_ok=True)
     with ExitStack() as stack:
-        data_dir = args.data_dir or Path(stack.enter_context(tempfile.TemporaryDirectory()))
-        data_dir.mkdir(parents=True, exist_ok=True)
         try:
             _start_children(stack, args, n, data_dir)
             return _fly(args, mission, n, data_dir)
@@ -165,6 +164,7 @@ def _fly(args: argparse.Namespace, mission: Mission, n: int, data_dir: Path) -> 
         mission_id = reply.json()["id"]
         view = _follow(client, mission_id, deadline)
     print(format_results(view))
+    print(f"logs, database and telemetry log: {data_dir}", file=sys.stderr)
     return 0 if view["status"] == "completed" else 1
 
 

@@ -38,3 +38,24 @@ def test_garbage_and_gcs_heartbeats_do_not_break_discovery(
     )
     stats = client.app.state.link.stats
     assert stats["rejected"] >= 1 and stats["accepted"] >= 1
+
+
+def test_tlog_replays_with_pymavlink(settings, fleet) -> None:
+    from pymavlink import mavutil
+
+    from server.app import create_app
+
+    with TestClient(create_app(settings)) as client:
+        fleet(1)
+        wait_until(lambda: len(client.get("/api/v1/vehicles").json()) == 1, 10, "vehicle 1")
+        wait_until(
+            lambda: client.get("/api/v1/vehicles").json()[0]["position"] is not None,
+            10,
+            "a position",
+        )
+    (path,) = (settings.data_dir / "tlogs").glob("*.tlog")
+    replay = mavutil.mavlink_connection(str(path), dialect="ardupilotmega")
+    kinds = set()
+    while (msg := replay.recv_match()) is not None:
+        kinds.add((msg.get_type(), msg.get_srcSystem()))
+    assert {("HEARTBEAT", 1), ("LOCAL_POSITION_NED", 1)} <= kinds
