@@ -35,6 +35,8 @@ DEFAULT_RATES_HZ: dict[int, float] = {
 
 _SENSORS = 0x1 | 0x2 | 0x4 | 0x8 | 0x20 | 0x8000 | 0x200000
 """SYS_STATUS sensor bits: gyro, accel, mag, baro, GPS, motor outputs, AHRS."""
+_HEALTHY = _SENSORS | mavlink2.MAV_SYS_STATUS_GEOFENCE
+"""Health bits: as ArduPilot does, an absent fence reports healthy (no 'fence breach' in GCSs)."""
 
 _CAPABILITIES = (
     mavlink2.MAV_PROTOCOL_CAPABILITY_MAVLINK2
@@ -136,7 +138,7 @@ class Telemetry:
         """SYS_STATUS with the battery."""
         b = self.vehicle.battery
         return self.mav.sys_status_encode(
-            _SENSORS, _SENSORS, _SENSORS, 0,
+            _SENSORS, _SENSORS, _HEALTHY, 0,
             int(b.voltage_v * 1000.0), int(b.current_a * 100.0), int(round(b.remaining * 100.0)),
             0, 0, 0, 0, 0, 0,
         )  # fmt: skip
