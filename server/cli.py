@@ -83,7 +83,7 @@ def _add_sitl(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg
 def _sitl(argv: list[str]) -> int:
     from sitl.cli import main as sitl_main
 
-    return sitl_main(argv)
+    return sitl_main(argv, prog="swarmlink sitl")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -60,11 +60,11 @@ class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
         return super()._get_help_string(action) or ""
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(prog: str = "python -m sitl") -> argparse.ArgumentParser:
     """The argument parser (shared with ``swarmlink sitl``)."""
     home = DEFAULT_HOME
     ap = argparse.ArgumentParser(
-        prog="sitl",
+        prog=prog,
         description="Simulated ArduCopter quadrotors in one PyBullet world, one MAVLink 2 "
         "UDP endpoint per vehicle.",
         formatter_class=_HelpFormatter,
@@ -163,9 +163,9 @@ def config_from_args(args: argparse.Namespace) -> FleetConfig:
     )  # fmt: skip
 
 
-def main(argv: list[str] | None = None) -> int:
+def main(argv: list[str] | None = None, prog: str = "python -m sitl") -> int:
     """Run a fleet until signalled or for --duration; returns the exit code."""
-    args = build_parser().parse_args(argv)
+    args = build_parser(prog).parse_args(argv)
     logging.basicConfig(
         level=args.log_level, format="%(asctime)s %(levelname)s %(name)s: %(message)s"
     )
