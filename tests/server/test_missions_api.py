@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from typing import Any
 
 from fastapi.testclient import TestClient
@@ -137,3 +138,17 @@ def test_live_positions_override_the_submitted_ones(client: TestClient, fleet) -
     reply = client.post("/api/v1/missions", params={"method": "sequential"}, json=m)
     assert reply.status_code == 201, reply.text
     assert reply.json()["plan"]["metrics"]["total_distance_m"] < 200
+
+
+def test_event_stream_follows_until_the_mission_ends(client: TestClient, fleet) -> None:
+    fleet(2)
+    _connected(client, 2)
+    mission_id = client.post("/api/v1/missions", json=_mission()).json()["id"]
+    kinds = []
+    with client.stream("GET", f"/api/v1/missions/{mission_id}/events",
+                       params={"follow": True}, timeout=60) as stream:
+        for line in stream.iter_lines():
+            if line.startswith("data: "):
+                kinds.append(json.loads(line.removeprefix("data: "))["kind"])
+    assert kinds[0] == "started" and kinds[-1] == "completed"
+    assert kinds.count("done") == 3 and kinds.count("landed") == 2
