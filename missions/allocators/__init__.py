@@ -43,7 +43,7 @@ _REGISTRY: dict[str, AllocatorFn] = {}
 
 _BUILTIN = (
     "sequential", "hungarian", "random_assign", "round_robin", "ga", "pso", "mopso", "game",
-    "reference", "lns", "mtsp",
+    "reference", "lns", "routing", "mtsp",
 )
 """Modules of the built-in allocators, imported (and so registered) on first use."""
 

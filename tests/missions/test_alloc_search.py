@@ -13,7 +13,8 @@ from missions.evaluate import Problem
 from missions.model import Mission, Target, Task, Vehicle
 from missions.scenarios import paper_scenario, waypoint_pool
 
-CHAIN_METHODS = ["round_robin", "ga", "pso", "pso_std", "mopso", "game", "reference", "lns"]
+CHAIN_METHODS = ["round_robin", "ga", "pso", "pso_std", "mopso", "game", "reference", "lns",
+                 "routing"]
 """Methods that promise a plan without broken hard constraints."""
 
 
@@ -93,6 +94,36 @@ def test_reference_equals_brute_force() -> None:
     assert plan.metrics["tasks_done"] == done == plan.info["max_done"]
     assert plan.metrics["utility"] == pytest.approx(utility, abs=1e-5)
     assert plan.info["utility_bound"] == pytest.approx(utility, abs=1e-4)
+
+
+def test_reference_equals_brute_force_with_identical_vehicles() -> None:
+    base = _tiny()
+    twin = base.vehicles[2].model_copy(update={"id": 4})
+    mission = base.model_copy(update={"vehicles": [*base.vehicles, twin]})
+    done, utility = _brute_force(Problem(mission))
+    plan = allocate(mission, "reference", time_limit_s=10)
+    assert plan.info["proven"] is True
+    assert plan.metrics["tasks_done"] == done
+    assert plan.metrics["utility"] == pytest.approx(utility, abs=1e-5)
+
+
+def test_reference_proves_small_quickly() -> None:
+    for seed in (2, 4):  # one complete instance, one where tasks must be left undone
+        plan = allocate(paper_scenario("small", seed), "reference", seed=seed, time_limit_s=10)
+        assert plan.info["proven"] is True and plan.info["max_done_proven"] is True
+        assert plan.info["utility_bound"] >= plan.metrics["utility"] - 1e-9
+        assert plan.info["utility_bound"] == pytest.approx(plan.metrics["utility"], abs=1e-4)
+        assert plan.wall_time_s < 3.0
+
+
+def test_routing_repair_keeps_plans_feasible() -> None:
+    from missions.allocators.routing import repair
+
+    problem = Problem(paper_scenario("small", 0))
+    too_long = [list(range(problem.n)) if i == 0 else [] for i in range(problem.n_vehicles)]
+    dropped = repair(problem, too_long)
+    assert dropped > 0
+    assert problem.evaluate(too_long) is not None
 
 
 def test_lns_reaches_reference_on_small() -> None:
