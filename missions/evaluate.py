@@ -53,6 +53,11 @@ class Problem:
         self.dist = [[distance(a, b) for b in points] for a in points]
         """Distance [m] between nodes: tasks 0..n-1, then vehicle starts n..n+V-1."""
         self.pred = [-1 if s.predecessor is None else s.predecessor for s in self.specs]
+        self.succ = [-1] * self.n
+        """Chain successor of each task (-1: last of its chain)."""
+        for j, p in enumerate(self.pred):
+            if p >= 0:
+                self.succ[p] = j
         self.service = [mission.service_s(s.task) for s in self.specs]
         self.speed = [v.cruise_speed_mps for v in mission.vehicles]
         self.max_range = [v.max_range_m for v in mission.vehicles]
@@ -65,10 +70,17 @@ class Problem:
         self.compatible = [[i for i in range(self.n_vehicles) if self._can(i, j)]
                            for j in range(self.n)]
         """Per task the vehicles that could do it alone (type and resource)."""
+        kinds = [frozenset(c for c, level in v.capabilities.items() if level > 0)
+                 for v in mission.vehicles]
+        self.peers = [[k for k in range(self.n_vehicles) if k != i and kinds[k] == kinds[i]]
+                      for i in range(self.n_vehicles)]
+        """Per vehicle the other vehicles with the same capabilities."""
         self.weights = weights
         self.w_dist = weights.alpha / range_scale_m(mission)
         self.w_time = weights.beta / time_scale_s(mission)
         self.w_match = weights.gamma / self.n
+        self._routes: dict[tuple[int, ...], tuple[bool, float, float]] = {}
+        """Per (vehicle, *route): feasible alone, length, matching (a bounded cache)."""
 
     def _can(self, i: int, j: int) -> bool:
         if self.match[i][j] <= 0:
@@ -100,16 +112,30 @@ class Problem:
             here = j
         return length
 
+    def _route(self, i: int, route: list[int]) -> tuple[bool, float, float]:
+        key = (i, *route)
+        hit = self._routes.get(key)
+        if hit is None:
+            if len(self._routes) > 200_000:
+                self._routes.clear()
+            row = self.match[i]
+            hit = self._routes[key] = (self.route_ok(i, route), self.route_length(i, route),
+                                       sum(row[j] for j in route))
+        return hit
+
     def evaluate(self, routes: Routes) -> Evaluation | None:
         """Objectives of ``routes``, or ``None`` when it is not feasible."""
-        if not all(self.route_ok(i, r) for i, r in enumerate(routes)):
-            return None
+        dist = matching = 0.0
+        for i, r in enumerate(routes):
+            ok, length, match = self._route(i, r)
+            if not ok:
+                return None
+            dist += length
+            matching += match
         ends = self.end_times(routes)
         if ends is None:
             return None
         finish = [ends[r[-1]] if r else 0.0 for r in routes]
-        dist = sum(self.route_length(i, r) for i, r in enumerate(routes))
-        matching = sum(self.match[i][j] for i, r in enumerate(routes) for j in r)
         total = sum(finish)
         utility = self.w_match * matching - self.w_dist * dist - self.w_time * total
         return Evaluation(sum(map(len, routes)), dist, total, max(finish, default=0.0),
@@ -117,29 +143,36 @@ class Problem:
 
     def end_times(self, routes: Routes) -> list[float] | None:
         """End time [s] of every task in ``routes`` (``None``: cycle or missing predecessor)."""
-        ends = [-1.0] * self.n
+        n, pred, dist, service = self.n, self.pred, self.dist, self.service
+        ends = [-1.0] * n
         cursor = [0] * len(routes)
         clock = [0.0] * len(routes)
-        here = [self.n + i for i in range(len(routes))]
-        progressed = True
-        while progressed:
-            progressed = False
-            for i, route in enumerate(routes):
-                k = cursor[i]
-                while k < len(route):
+        here = [n + i for i in range(len(routes))]
+        pending = [i for i, r in enumerate(routes) if r]
+        while pending:
+            waiting, progressed = [], False
+            for i in pending:
+                route, k, size = routes[i], cursor[i], len(routes[i])
+                t, at, speed = clock[i], here[i], self.speed[i]
+                while k < size:
                     j = route[k]
-                    p = self.pred[j]
+                    p = pred[j]
                     if p >= 0 and ends[p] < 0:
                         break
-                    arrive = clock[i] + self.dist[here[i]][j] / self.speed[i]
-                    start = arrive if p < 0 or ends[p] <= arrive else ends[p]
-                    ends[j] = clock[i] = start + self.service[j]
-                    here[i] = j
+                    t += dist[at][j] / speed
+                    if p >= 0 and ends[p] > t:
+                        t = ends[p]
+                    t += service[j]
+                    ends[j] = t
+                    at = j
                     k += 1
                 progressed = progressed or k > cursor[i]
-                cursor[i] = k
-        if any(cursor[i] < len(r) for i, r in enumerate(routes)):
-            return None
+                if k < size:
+                    waiting.append(i)
+                cursor[i], clock[i], here[i] = k, t, at
+            if not progressed:
+                return None  # a precedence cycle, or a predecessor nobody does
+            pending = waiting
         return ends
 
     def to_assignment(self, routes: Routes) -> Assignment:

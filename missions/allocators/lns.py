@@ -23,7 +23,7 @@ import random
 from missions.allocators import Allocation, register
 from missions.allocators.budget import Deadline
 from missions.allocators.game import best_response, equilibria
-from missions.allocators.insertion import fill, remove
+from missions.allocators.insertion import best_insertion, candidates, fill, remove
 from missions.allocators.reference import solve
 from missions.evaluate import Evaluation, Problem, Routes
 from missions.model import Mission
@@ -32,6 +32,14 @@ SMALL_TASKS = 20
 """Up to this many tasks the exact phase gets most of the budget (it proves the optimum)."""
 T_START, T_END = 3e-2, 1e-5
 """Annealing temperatures [units of U]."""
+BRANCH = 3
+"""Head slots tried when a chain is re-inserted jointly."""
+SEGMENT_SHARE = 0.5
+"""Share of iterations that try one routing move (2-opt*, or-opt, 2-opt)."""
+CHAIN_SHARE = 0.5
+"""Share of ruins recreated chain by chain (the rest level by level)."""
+START_SHARE = 0.25
+"""Share of the search budget each of the three equilibria gets as a start."""
 
 
 def ruin(problem: Problem, routes: Routes, rng: random.Random) -> list[int]:
@@ -70,6 +78,75 @@ def recreate(problem: Problem, routes: Routes, rng: random.Random) -> Evaluation
     return e
 
 
+def chains(problem: Problem, routes: Routes) -> list[list[int]]:
+    """The unassigned tasks as chain suffixes (first task's predecessor is in place)."""
+    placed = {j for r in routes for j in r}
+    out, taken = [], set()
+    for s in problem.specs:
+        j = s.index
+        if j in placed or j in taken or (problem.pred[j] >= 0 and problem.pred[j] not in placed):
+            continue
+        chain = [j]
+        while (nxt := problem.succ[chain[-1]]) >= 0 and nxt not in placed:
+            chain.append(nxt)
+        taken.update(chain)
+        out.append(chain)
+    return out
+
+
+def insert_chain(problem: Problem, routes: Routes, chain: list[int], branch: int) -> None:
+    """Insert a chain jointly: the ``branch`` best slots of its head, each completed greedily.
+
+    The best completion wins (most tasks placed, then ``U``); whatever of the
+    chain fits nowhere stays out.
+    """
+    heads = []
+    for _, i, pos in candidates(problem, routes, chain[0])[:12]:
+        routes[i].insert(pos, chain[0])
+        e = problem.evaluate(routes)
+        del routes[i][pos]
+        if e is not None:
+            heads.append((e.key, i, pos))
+    heads.sort(reverse=True)
+    best: tuple[tuple[int, float], list[tuple[int, int]]] | None = None
+    for _, i, pos in heads[:branch]:
+        routes[i].insert(pos, chain[0])
+        done = [(i, chain[0])]
+        e = None
+        for j in chain[1:]:
+            move = best_insertion(problem, routes, j)
+            if move is None:
+                break
+            routes[move[1]].insert(move[2], j)
+            done.append((move[1], j))
+            e = move[3]
+        key = e.key if e is not None else problem.evaluate(routes).key
+        if best is None or key > best[0]:
+            best = (key, [(v, routes[v].index(j)) for v, j in done])
+        for v, j in reversed(done):
+            routes[v].remove(j)
+    if best is not None:
+        for (v, pos), j in zip(best[1], chain, strict=False):
+            routes[v].insert(pos, j)
+
+
+def recreate_chains(problem: Problem, routes: Routes, rng: random.Random) -> Evaluation:
+    """Re-insert unassigned tasks chain by chain (random order), jointly per chain."""
+    while True:
+        pending = chains(problem, routes)
+        if not pending:
+            break
+        rng.shuffle(pending)
+        before = sum(map(len, routes))
+        for chain in pending:
+            insert_chain(problem, routes, chain, BRANCH)
+        if sum(map(len, routes)) == before:
+            break
+    e = problem.evaluate(routes)
+    assert e is not None
+    return e
+
+
 def swap(problem: Problem, routes: Routes, rng: random.Random) -> Evaluation | None:
     """Exchange two tasks needing the same capability on different vehicles."""
     placed = [(i, k) for i, r in enumerate(routes) for k in range(len(r))]
@@ -83,28 +160,96 @@ def swap(problem: Problem, routes: Routes, rng: random.Random) -> Evaluation | N
     return problem.evaluate(routes)
 
 
-def search(problem: Problem, rng: random.Random, deadline: Deadline) -> tuple[Evaluation, Routes]:
-    """Ruin-and-recreate with annealing from the best equilibrium."""
-    seeds = equilibria(problem, rng, deadline)
-    best, best_routes = seeds[0][0], [list(r) for r in seeds[0][1]]
-    current, routes = best, [list(r) for r in best_routes]
+def segment_move(problem: Problem, routes: Routes, rng: random.Random) -> Evaluation | None:
+    """One classic routing move, at random: 2-opt* (swap route tails between two
+    vehicles of the same kinds), or-opt (move 1-3 consecutive tasks to another
+    slot, same route or another that can do them) or 2-opt (reverse a segment)."""
+    used = [i for i, r in enumerate(routes) if r]
+    if not used:
+        return None
+    kind = rng.random()
+    a = rng.choice(used)
+    ra = routes[a]
+    if kind < 0.35:
+        peers = problem.peers[a]
+        if not peers:
+            return None
+        b = rng.choice(peers)
+        rb = routes[b]
+        x, y = rng.randint(0, len(ra)), rng.randint(0, len(rb))
+        if x == len(ra) and y == len(rb):
+            return None
+        routes[a], routes[b] = ra[:x] + rb[y:], rb[:y] + ra[x:]
+    elif kind < 0.8:
+        size = rng.randint(1, min(3, len(ra)))
+        x = rng.randint(0, len(ra) - size)
+        segment = ra[x:x + size]
+        b = rng.choice(problem.compatible[segment[0]])
+        del ra[x:x + size]
+        y = rng.randint(0, len(routes[b]))
+        if b == a and y == x:
+            return None
+        routes[b][y:y] = segment
+    else:
+        if len(ra) < 2:
+            return None
+        x = rng.randint(0, len(ra) - 2)
+        y = rng.randint(x + 2, len(ra))
+        ra[x:y] = ra[x:y][::-1]
+    return problem.evaluate(routes)
+
+
+def anneal(problem: Problem, start: Routes, rng: random.Random, deadline: Deadline,
+           t_start: float = T_START) -> tuple[Evaluation, Routes]:
+    """Ruin-and-recreate and routing moves with simulated-annealing acceptance."""
+    routes = [list(r) for r in start]
+    current = problem.evaluate(routes)
+    assert current is not None
+    best, best_routes = current, [list(r) for r in routes]
     while not deadline.expired():
         trial = [list(r) for r in routes]
-        if rng.random() < 0.3:
+        draw = rng.random()
+        if draw < SEGMENT_SHARE:
+            moved = segment_move(problem, trial, rng)
+            if moved is None:
+                continue
+            e = moved
+        elif draw < SEGMENT_SHARE + 0.15:
             swapped = swap(problem, trial, rng)
             if swapped is None:
                 continue
             e = swapped
         else:
             ruin(problem, trial, rng)
-            e = recreate(problem, trial, rng)
+            if rng.random() < CHAIN_SHARE:
+                e = recreate_chains(problem, trial, rng)
+            else:
+                e = recreate(problem, trial, rng)
         progress = min(1.0, deadline.elapsed() / max(deadline.limit_s, 1e-9))
-        temperature = T_START * (T_END / T_START) ** progress
+        temperature = t_start * (T_END / t_start) ** progress
         if e.key > current.key or (e.n_done == current.n_done and rng.random() < math.exp(
                 (e.utility - current.utility) / temperature)):
             current, routes = e, trial
             if e.key > best.key:
                 best, best_routes = e, [list(r) for r in trial]
+    return best, best_routes
+
+
+def search(problem: Problem, rng: random.Random, deadline: Deadline) -> tuple[Evaluation, Routes]:
+    """Anneal from each of the game's equilibria, then go on from the best one found.
+
+    Each equilibrium gets ``START_SHARE`` of the budget (different starts
+    escape different basins); the rest continues from the best plan, cooler.
+    """
+    seeds = equilibria(problem, rng, deadline)
+    results = []
+    per_start = START_SHARE * deadline.left()
+    for _, routes in seeds:
+        results.append(anneal(problem, routes, rng, Deadline(per_start)))
+    best, best_routes = max(results, key=lambda er: er[0].key)
+    if not deadline.expired():
+        best, best_routes = anneal(problem, best_routes, rng,
+                                   Deadline(0.95 * deadline.left()), T_START / 10)
     polished = best_response(problem, best_routes, rng, Deadline(0.05 * deadline.limit_s))
     return polished, best_routes
 
