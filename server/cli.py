@@ -45,20 +45,26 @@ def _add_serve(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
 
 def _serve(args: argparse.Namespace) -> int:
     import uvicorn
+    from pydantic import ValidationError
 
     from server.app import create_app
     from server.settings import load_settings
 
     setup_logging(args.log_level, args.log_style)
-    settings = load_settings(
-        args.config,
-        host=args.host,
-        port=args.port,
-        mavlink=args.mavlink,
-        data_dir=args.data_dir,
-        database_url=args.database_url,
-        log_style=args.log_style,
-    )
+    try:
+        settings = load_settings(
+            args.config,
+            host=args.host,
+            port=args.port,
+            mavlink=args.mavlink,
+            data_dir=args.data_dir,
+            database_url=args.database_url,
+            log_style=args.log_style,
+        )
+        _probe_udp(settings.mavlink)
+    except (ValidationError, OSError, ValueError) as exc:
+        print(f"swarmlink serve: error: {exc}", file=sys.stderr)
+        return 2
     uvicorn.run(
         create_app(settings),
         host=settings.host,
@@ -67,6 +73,23 @@ def _serve(args: argparse.Namespace) -> int:
         log_config=None,
     )
     return 0
+
+
+def _probe_udp(connection_strings: list[str]) -> None:
+    """Fail early, with a clear message, when a udpin port is taken."""
+    import socket
+
+    from server.mavlink.link import Endpoint
+
+    for text in connection_strings:
+        ep = Endpoint.parse(text)
+        if ep.mode != "udpin":
+            continue
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+            try:
+                probe.bind((ep.host, ep.port))
+            except OSError as exc:
+                raise OSError(f"cannot listen on {text}: {exc.strerror}") from None
 
 
 def _add_sitl(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]

@@ -10,7 +10,7 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
-from pydantic import Field
+from pydantic import Field, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 
@@ -54,6 +54,15 @@ class Settings(BaseSettings):
     controller: str = Field("guidance", description="Setpoint controller: 'guidance'.")
     tlog: bool = Field(True, description="Record inbound MAVLink to data_dir/tlogs/*.tlog.")
     log_style: str = Field("plain", pattern="^(plain|json)$", description="Log line format.")
+
+    @field_validator("mavlink")
+    @classmethod
+    def _parseable(cls, value: list[str]) -> list[str]:
+        from server.mavlink.link import Endpoint
+
+        for text in value:
+            Endpoint.parse(text)
+        return value
 
     def resolved_database_url(self) -> str:
         """The database URL, defaulting to a SQLite file under ``data_dir``."""

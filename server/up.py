@@ -13,7 +13,9 @@ import logging
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from contextlib import ExitStack
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -87,8 +89,8 @@ def run_up(args: argparse.Namespace) -> int:
     data_dir.mkdir(parents=True, exist_ok=True)
     with ExitStack() as stack:
         try:
-            _start_children(stack, args, n, data_dir)
-            return _fly(args, mission, n, data_dir)
+            children = _start_children(stack, args, n, data_dir)
+            return _fly(args, mission, n, data_dir, children)
         except KeyboardInterrupt:
             print("\ninterrupted: stopping the fleet and the server", file=sys.stderr)
             return 130
@@ -98,7 +100,11 @@ def run_up(args: argparse.Namespace) -> int:
     return 1
 
 
-def _start_children(stack: ExitStack, args: argparse.Namespace, n: int, data_dir: Path) -> None:
+Children = dict[str, "subprocess.Popen[bytes]"]
+
+
+def _start_children(stack: ExitStack, args: argparse.Namespace, n: int, data_dir: Path) -> Children:
+    """Start the server and the SITL fleet, each logging to a file in ``data_dir``."""
     py = sys.executable
     sitl_cmd = [
         py,
@@ -129,13 +135,25 @@ def _start_children(stack: ExitStack, args: argparse.Namespace, n: int, data_dir
         "--data-dir",
         str(data_dir),
     ]
+    children: Children = {}
     for name, cmd in (("server", server_cmd), ("sitl", sitl_cmd)):
         logfile = stack.enter_context((data_dir / f"{name}.log").open("w"))
         proc = subprocess.Popen(
             cmd, stdout=logfile, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL
         )
         stack.callback(_stop, proc, name)
+        children[name] = proc
         print(f"started {name} (pid {proc.pid}), log {data_dir / (name + '.log')}", file=sys.stderr)
+    return children
+
+
+def _check_children(children: Children, data_dir: Path) -> None:
+    """Raise with the child's last log line if the server or the fleet has exited."""
+    for name, proc in children.items():
+        code = proc.poll()
+        if code is not None:
+            lines = (data_dir / f"{name}.log").read_text(errors="replace").strip().splitlines()
+            raise RuntimeError(f"{name} exited with code {code}: {lines[-1] if lines else ''}")
 
 
 def _stop(proc: subprocess.Popen[bytes], name: str) -> None:
@@ -148,12 +166,15 @@ def _stop(proc: subprocess.Popen[bytes], name: str) -> None:
             proc.wait(timeout=5)
 
 
-def _fly(args: argparse.Namespace, mission: Mission, n: int, data_dir: Path) -> int:
+def _fly(
+    args: argparse.Namespace, mission: Mission, n: int, data_dir: Path, children: Children
+) -> int:
     base = f"http://127.0.0.1:{args.http_port}/api/v1"
     deadline = time.monotonic() + args.timeout
+    alive = partial(_check_children, children, data_dir)
     with httpx.Client(base_url=base, timeout=10.0) as client:
-        _wait_for(lambda: client.get("/health").status_code == 200, 60, "the server to answer")
-        _wait_for(lambda: _connected(client) >= n, 60, f"{n} vehicles to connect")
+        _wait_for(lambda: client.get("/health").status_code == 200, 60, "the server", alive)
+        _wait_for(lambda: _connected(client) >= n, 60, f"{n} vehicles to connect", alive)
         reply = client.post(
             "/missions",
             params={"method": args.method, "seed": args.seed},
@@ -162,7 +183,7 @@ def _fly(args: argparse.Namespace, mission: Mission, n: int, data_dir: Path) -> 
         if reply.status_code != 201:
             raise RuntimeError(f"mission rejected ({reply.status_code}): {reply.text}")
         mission_id = reply.json()["id"]
-        view = _follow(client, mission_id, deadline)
+        view = _follow(client, mission_id, deadline, alive)
     print(format_results(view))
     print(f"logs, database and telemetry log: {data_dir}", file=sys.stderr)
     return 0 if view["status"] == "completed" else 1
@@ -173,9 +194,10 @@ def _connected(client: httpx.Client) -> int:
     return sum(1 for v in vehicles if v["connected"] and v["position"] is not None)
 
 
-def _wait_for(check: Any, timeout_s: float, what: str) -> None:
+def _wait_for(check: Any, timeout_s: float, what: str, alive: Callable[[], None]) -> None:
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
+        alive()
         try:
             if check():
                 return
@@ -185,7 +207,9 @@ def _wait_for(check: Any, timeout_s: float, what: str) -> None:
     raise RuntimeError(f"timed out after {timeout_s:.0f} s waiting for {what}")
 
 
-def _follow(client: httpx.Client, mission_id: int, deadline: float) -> dict[str, Any]:
+def _follow(
+    client: httpx.Client, mission_id: int, deadline: float, alive: Callable[[], None]
+) -> dict[str, Any]:
     view = client.get(f"/missions/{mission_id}").json()
     total = view["progress"]["tasks_total"]
     # On a terminal the bar redraws twice a second; in a log, every 10 s.
@@ -194,6 +218,7 @@ def _follow(client: httpx.Client, mission_id: int, deadline: float) -> dict[str,
         total=total, desc=f"mission {mission_id}", unit="task", file=sys.stderr, mininterval=every
     ) as bar:
         while True:
+            alive()
             view = client.get(f"/missions/{mission_id}").json()
             p = view["progress"]
             speedup = p["time_s"] / p["wall_s"] if p.get("wall_s") else 0.0
