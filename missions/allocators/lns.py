@@ -1,14 +1,24 @@
 """``lns``: large-neighbourhood search from the game's equilibria, then CP-SAT polish.
 
-1. The three equilibria of :mod:`missions.allocators.game` seed the search.
-2. Ruin and recreate (and swaps of same-capability tasks between vehicles)
-   for 85% of the budget (30% up to 20 tasks): remove a few tasks
-   (random, spatially related, or whole targets) together with their chain
-   successors, so precedence stays repairable; re-insert every unassigned task
-   whose predecessor is in place, best exact insertion first (which repairs
-   precedence, range and resources by construction: only feasible candidates
-   are kept). Acceptance is simulated annealing on ``U`` at equal done count;
-   the best is kept, and polished by best-response moves.
+1. The three equilibria of :mod:`missions.allocators.game` seed the search;
+   each is annealed for a quarter of the search budget (different starts
+   escape different basins), then the best goes on, cooler, for the rest.
+2. Moves, with simulated-annealing acceptance on ``U`` at equal done count:
+
+   * routing moves, one exact evaluation each: 2-opt* (swap the tails of two
+     vehicles with the same capabilities), or-opt (move one to three
+     consecutive tasks to another slot of any vehicle that can do them) and
+     2-opt (reverse a segment of a route);
+   * swaps of same-capability tasks between vehicles;
+   * ruin and recreate: remove a few tasks (random, spatially related, or
+     whole targets) together with their chain successors, so precedence
+     stays repairable; re-insert either level by level (best exact insertion
+     first) or chain by chain, jointly (the best few slots of a chain's head,
+     each completed greedily). Insertion repairs precedence, range and
+     resources by construction: only feasible candidates are kept.
+
+   The best is polished by best-response moves. The search takes 85% of the
+   budget (30% up to 20 tasks).
 3. The rest of the budget goes to the exact model of
    :mod:`missions.allocators.reference`, hinted with the best plan; its answer
    is kept only if it ranks higher (so the search result is never lost). On

@@ -13,11 +13,15 @@ One routing vehicle per UAV, starting at its start position, with an open end
   cumul is its start. Chain precedence across vehicles is a side constraint
   on the cumuls, ``start(pred) + service(pred) <= start(task)``, and a task
   can be done only if its predecessor is (``ActiveVar``);
-* cost: ``U`` as a minimisation: per vehicle, arc costs of the distance term
-  plus the matching shortfall ``w_match * (1 - match)`` of the task reached,
-  and each vehicle's span (its finish time) weighted by the time term; a
+* cost: ``U`` as a minimisation, in per-vehicle arc costs: the distance
+  term, the time term of the flight and of the service at the node left
+  (so a vehicle's arcs sum to its finish time without waits) and the
+  matching shortfall ``w_match * (1 - match)`` of the task reached; a
   dropped task costs :data:`DROP_PENALTY` (a whole unit of ``U``, so the
-  most tasks come first, as in every other ranking here).
+  most tasks come first, as in every other ranking here). Waits are not
+  costed: with a span cost on the time dimension (which would count them)
+  OR-Tools 9.15 returned solutions that break the range dimension once the
+  precedence side constraints are in, so the model leaves it out.
 
 Parallel cheapest insertion builds the first solution, guided local search
 improves it until the time limit. The routes are re-timed and scored by
@@ -59,9 +63,12 @@ def solve(problem: Problem, deadline: Deadline) -> tuple[Routes, dict[str, str |
     for i in range(vehicles):
         def arc_cost(a: int, b: int, i: int = i) -> int:
             u, v = manager.IndexToNode(a), manager.IndexToNode(b)
-            if v >= n:
-                return 0
-            return round(COST * (p.w_dist * p.dist[u][v] + p.w_match * (1 - p.match[i][v])))
+            here = p.service[u] if u < n else 0.0
+            if v >= n or u == end:
+                return round(COST * p.w_time * here)
+            fly = p.dist[u][v] / p.speed[i]
+            return round(COST * (p.w_dist * p.dist[u][v] + p.w_match * (1 - p.match[i][v])
+                                 + p.w_time * (here + fly)))
         keep.append(arc_cost)
         model.SetArcCostEvaluatorOfVehicle(model.RegisterTransitCallback(arc_cost), i)
 
@@ -88,9 +95,6 @@ def solve(problem: Problem, deadline: Deadline) -> tuple[Routes, dict[str, str |
         time_callbacks.append(model.RegisterTransitCallback(transit))
     model.AddDimensionWithVehicleTransits(time_callbacks, horizon, horizon, True, "time")
     time = model.GetDimensionOrDie("time")
-    span_cost = max(1, round(COST * p.w_time / TIME_SCALE))
-    for i in range(vehicles):
-        time.SetSpanCostCoefficientForVehicle(span_cost, i)
 
     solver = model.solver()
     for j in range(n):
@@ -109,7 +113,7 @@ def solve(problem: Problem, deadline: Deadline) -> tuple[Routes, dict[str, str |
         routing_enums_pb2.FirstSolutionStrategy.PARALLEL_CHEAPEST_INSERTION)
     params.local_search_metaheuristic = (
         routing_enums_pb2.LocalSearchMetaheuristic.GUIDED_LOCAL_SEARCH)
-    params.fallback_to_cp_sat_size_threshold = 0  # CP-SAT fallback ignores side constraints
+    params.fallback_to_cp_sat_size_threshold = 0
     params.time_limit.FromMilliseconds(max(10, int(1000 * deadline.left())))
     solution = model.SolveWithParameters(params)
     status = {"routing_status": int(model.status())}
@@ -121,8 +125,7 @@ def solve(problem: Problem, deadline: Deadline) -> tuple[Routes, dict[str, str |
 def repair(problem: Problem, routes: Routes) -> int:
     """Make ``routes`` feasible in place; returns how many tasks were dropped.
 
-    With side constraints on the cumuls, OR-Tools 9.15 can return solutions
-    whose dimensions are not honoured (seen on the range dimension); the
+    A safety net (see the module docstring for the case that needed it): the
     routes are cut back from their ends until type, range and resources hold,
     then tasks whose predecessor is gone are dropped.
     """
