@@ -21,7 +21,7 @@ from typing import Any
 from tqdm import tqdm
 
 from missions.allocators import allocate, allocator_names
-from missions.bench_report import pool_table, scatter, summary_table
+from missions.bench_report import pool_table, reference_table, scatter, summary_table
 from missions.metrics import WEIGHTS
 from missions.scenarios import paper_scenario, waypoint_pool
 
@@ -121,7 +121,8 @@ def run_allocation_benchmark(
               "budgets": {"methods_s": time_limit_s or TIME_LIMITS,
                           "reference_s": reference_time_s or REFERENCE_LIMITS}}
     (out_dir / "allocation.json").write_text(json.dumps(result, indent=1, default=str))
-    table = summary_table(result["summary"]) + "\n" + pool_table(pools)
+    table = (summary_table(result["summary"]) + "\n" + reference_table(rows) + "\n"
+             + pool_table(pools))
     (out_dir / "allocation.md").write_text(table)
     scatter(rows, out_dir)
     log.info("benchmark written to %s", out_dir)

@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import math
 import statistics
 from pathlib import Path
 from typing import Any
 
 import matplotlib
+
+from missions.metrics import WEIGHTS
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
@@ -38,6 +41,32 @@ def summary_table(summary: dict[str, dict[str, dict[str, float]]]) -> str:
             lines.append(f"| {method} | " + " | ".join(cells) + f" | {share} |")
         lines.append("")
     return "\n".join(lines)
+
+
+def reference_table(rows: list[dict[str, Any]]) -> str:
+    """Markdown: per scale how often the reference proved its answer, and how fast."""
+    ref = [r for r in rows if r["method"] == "reference"]
+    if not ref:
+        return ""
+    lines = ["### reference (CP-SAT): proofs and solve times", "",
+             "| scale | runs | optimum proven | max done proven | wall mean [s] "
+             "| wall max [s] | wall mean, proven runs [s] | bound gap mean [%] |",
+             "|---|---|---|---|---|---|---|---|"]
+    for scale in dict.fromkeys(r["scale"] for r in ref):
+        group = [r for r in ref if r["scale"] == scale]
+        info = [r.get("info", {}) for r in group]
+        proven = [r for r, i in zip(group, info, strict=True) if i.get("proven")]
+        walls = [r["wall_time_s"] for r in group]
+        offset = WEIGHTS.alpha + WEIGHTS.beta
+        gaps = [100 * (i["utility_bound"] - r["utility"]) / (i["utility_bound"] + offset)
+                for r, i in zip(group, info, strict=True) if "utility_bound" in i]
+        proven_wall = statistics.fmean(r["wall_time_s"] for r in proven) if proven else math.nan
+        lines.append(
+            f"| {scale} | {len(group)} | {len(proven)}/{len(group)} "
+            f"| {sum(bool(i.get('max_done_proven')) for i in info)}/{len(group)} "
+            f"| {statistics.fmean(walls):.2f} | {max(walls):.2f} "
+            f"| {proven_wall:.2f} | {statistics.fmean(gaps) if gaps else math.nan:.2f} |")
+    return "\n".join(lines) + "\n"
 
 
 def pool_table(pools: list[dict[str, Any]]) -> str:
