@@ -14,14 +14,22 @@ from __future__ import annotations
 
 import json
 import logging
+import shlex
 import statistics
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 from tqdm import tqdm
 
 from missions.allocators import allocate, allocator_names
-from missions.bench_report import pool_table, reference_table, scatter, summary_table
+from missions.bench_report import (
+    command_line,
+    pool_table,
+    reference_table,
+    scatter,
+    summary_table,
+)
 from missions.metrics import WEIGHTS
 from missions.scenarios import paper_scenario, waypoint_pool
 
@@ -46,7 +54,7 @@ def run_instance(scale: str, seed: int, methods: list[str], limit_s: float,
                  reference_s: float) -> list[dict[str, Any]]:
     """Run every method on one instance; rows with metrics, info and gaps."""
     mission = paper_scenario(scale, seed)
-    rows = []
+    rows: list[dict[str, Any]] = []
     for method in methods:
         budget = reference_s if method == "reference" else limit_s
         plan = allocate(mission, method, seed=seed, time_limit_s=budget)
@@ -97,16 +105,42 @@ def run_pool_benchmark(sizes: tuple[int, ...] = POOL_SIZES, seeds: int = 3,
     return rows
 
 
+def bench_command(
+    out_dir: Path | str, seeds: int = 10, scales: Sequence[str] = ("small", "medium", "large"),
+    methods: Sequence[str] | None = None, time_limit_s: float | None = None,
+    reference_time_s: float | None = None, pool_seeds: int = 3,
+) -> str:
+    """The canonical ``swarmlink bench allocation`` command for these options.
+
+    ``--out`` and ``--seeds`` are always given; the rest only where they differ
+    from the command's defaults.
+    """
+    argv = ["swarmlink", "bench", "allocation", "--out", str(out_dir), "--seeds", str(seeds)]
+    if tuple(scales) != ("small", "medium", "large"):
+        argv += ["--scales", *scales]
+    if methods:
+        argv += ["--methods", *methods]
+    if time_limit_s is not None:
+        argv += ["--time-limit", f"{time_limit_s:g}"]
+    if reference_time_s is not None:
+        argv += ["--reference-time-limit", f"{reference_time_s:g}"]
+    if pool_seeds != 3:
+        argv += ["--pool-seeds", str(pool_seeds)]
+    return shlex.join(argv)
+
+
 def run_allocation_benchmark(
     out_dir: Path, seeds: int = 10, scales: tuple[str, ...] = ("small", "medium", "large"),
     methods: list[str] | None = None, time_limit_s: float | None = None,
     progress: bool = True, reference_time_s: float | None = None, pool_seeds: int = 3,
-    pool_sizes: tuple[int, ...] = POOL_SIZES,
+    pool_sizes: tuple[int, ...] = POOL_SIZES, command: str | None = None,
 ) -> dict[str, Any]:
     """Run the benchmark and write ``allocation.md``, ``allocation.json`` and plots.
 
     ``time_limit_s`` / ``reference_time_s`` override the per-scale budgets [s];
-    ``pool_seeds = 0`` skips the waypoint-pool part.
+    ``pool_seeds = 0`` skips the waypoint-pool part. ``command`` is the command
+    line stated on the first line of ``allocation.md`` (default: the canonical
+    ``swarmlink bench allocation`` command with these options).
     """
     out_dir.mkdir(parents=True, exist_ok=True)
     chosen = methods or [m for m in allocator_names() if m not in POOL_ONLY]
@@ -117,12 +151,17 @@ def run_allocation_benchmark(
         ref = reference_time_s if reference_time_s is not None else REFERENCE_LIMITS[scale]
         rows += run_instance(scale, seed, chosen, limit, ref)
     pools = run_pool_benchmark(pool_sizes, pool_seeds, progress=progress) if pool_seeds else []
-    result = {"summary": summarise(rows), "runs": rows, "pools": pools,
-              "budgets": {"methods_s": time_limit_s or TIME_LIMITS,
-                          "reference_s": reference_time_s or REFERENCE_LIMITS}}
+    summary = summarise(rows)
+    result: dict[str, Any] = {
+        "summary": summary, "runs": rows, "pools": pools,
+        "budgets": {"methods_s": time_limit_s or TIME_LIMITS,
+                    "reference_s": reference_time_s or REFERENCE_LIMITS}}
     (out_dir / "allocation.json").write_text(json.dumps(result, indent=1, default=str))
-    table = (summary_table(result["summary"]) + "\n" + reference_table(rows) + "\n"
-             + pool_table(pools))
+    if command is None:
+        command = bench_command(out_dir, seeds, scales, methods, time_limit_s,
+                                reference_time_s, pool_seeds)
+    table = (command_line(command) + summary_table(summary) + "\n" + reference_table(rows)
+             + "\n" + pool_table(pools))
     (out_dir / "allocation.md").write_text(table)
     scatter(rows, out_dir)
     log.info("benchmark written to %s", out_dir)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import statistics
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -21,13 +22,18 @@ COLUMNS = (("matching_degree", "matching", 3), ("total_distance_m", "range [m]",
            ("gap_best", "gap best [%]", 2))
 
 
-def _cell(stats: dict[str, float], key: str, digits: int) -> str:
+def _cell(stats: Mapping[str, float], key: str, digits: int) -> str:
     if key not in stats:
         return "-"
     return f"{stats[key]:.{digits}f} ± {stats[key + '_sd']:.{digits}f}"
 
 
-def summary_table(summary: dict[str, dict[str, dict[str, float]]]) -> str:
+def command_line(command: str) -> str:
+    """Markdown: the first line of the report, the command that produced it."""
+    return f"Produced by `{command}`\n\n"
+
+
+def summary_table(summary: Mapping[str, Mapping[str, Mapping[str, float]]]) -> str:
     """Markdown: one table per scale, one row per method (mean ± sd)."""
     lines = []
     for scale, methods in summary.items():

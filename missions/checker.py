@@ -24,7 +24,7 @@ chain predecessor is done. The completion rate is the share of done tasks.
 
 from __future__ import annotations
 
-from collections import Counter
+from collections import Counter, defaultdict
 from dataclasses import dataclass
 
 from missions.model import Mission, Position, TaskSpec, distance
@@ -107,7 +107,7 @@ def _check_route(
     by_index = {s.index: s.id for s in specs.values()}
     out: list[Violation] = []
     travelled, free_at = 0.0, 0.0
-    used: Counter[str] = Counter()
+    used: defaultdict[str, float] = defaultdict(float)
     here: Position | None = vehicle.position
     healthy = True
     for planned in route.tasks:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import shlex
 import sys
 from pathlib import Path
 
@@ -41,6 +42,23 @@ def _allocate(args: argparse.Namespace) -> int:
     return 0
 
 
+def bench_command_line(args: argparse.Namespace, argv: list[str] | None = None) -> str:
+    """The command line of a ``bench allocation`` run, for the report's first line.
+
+    The process's own arguments (``argv``, default ``sys.argv``) when they are a
+    ``bench allocation`` call, else the canonical command rebuilt from ``args``.
+    """
+    from missions.bench import bench_command
+
+    argv = sys.argv if argv is None else argv
+    if argv[1:3] == ["bench", "allocation"]:
+        prog = ("python -m missions.cli_commands" if Path(argv[0]).name == "cli_commands.py"
+                else "swarmlink")
+        return f"{prog} {shlex.join(argv[1:])}"
+    return bench_command(args.out, args.seeds, args.scales, args.methods, args.time_limit,
+                         args.reference_time_limit, args.pool_seeds)
+
+
 def _bench(args: argparse.Namespace) -> int:
     from missions.bench import run_allocation_benchmark
 
@@ -48,7 +66,7 @@ def _bench(args: argparse.Namespace) -> int:
         Path(args.out), seeds=args.seeds, scales=tuple(args.scales),
         methods=args.methods, time_limit_s=args.time_limit,
         reference_time_s=args.reference_time_limit, pool_seeds=args.pool_seeds,
-        progress=not args.no_progress)
+        progress=not args.no_progress, command=bench_command_line(args))
     print((Path(args.out) / "allocation.md").read_text())
     print(json.dumps({"runs": len(result["runs"]), "out": args.out}))
     return 0

@@ -85,8 +85,8 @@ class Problem:
     def _can(self, i: int, j: int) -> bool:
         if self.match[i][j] <= 0:
             return False
-        return self.resource[j] is None or self.use[j] <= self.capacity[i].get(
-            self.resource[j], 0.0) + 1e-9
+        name = self.resource[j]
+        return name is None or self.use[j] <= self.capacity[i].get(name, 0.0) + 1e-9
 
     def route_ok(self, i: int, route: list[int]) -> bool:
         """Type, range and resources of one vehicle's route (no timing)."""

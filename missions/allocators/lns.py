@@ -130,7 +130,10 @@ def insert_chain(problem: Problem, routes: Routes, chain: list[int], branch: int
             routes[move[1]].insert(move[2], j)
             done.append((move[1], j))
             e = move[3]
-        key = e.key if e is not None else problem.evaluate(routes).key
+        if e is None:  # only the head went in, at a slot checked feasible above
+            e = problem.evaluate(routes)
+            assert e is not None
+        key = e.key
         if best is None or key > best[0]:
             best = (key, [(v, routes[v].index(j)) for v, j in done])
         for v, j in reversed(done):

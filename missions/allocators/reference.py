@@ -71,8 +71,9 @@ class Model:
         self.p, self.m = problem, cp_model.CpModel()
         p = problem
         self.arcs: list[dict[tuple[int, int], cp_model.IntVar]] = []
-        self.does: list[list[cp_model.IntVar | None]] = [[None] * p.n
-                                                         for _ in range(p.n_vehicles)]
+        self.does: list[list[cp_model.BoolVarT | None]] = [[None] * p.n
+                                                           for _ in range(p.n_vehicles)]
+        """Per vehicle and task the literal "vehicle i does task j" (None: it cannot)."""
         self.idle: list[cp_model.IntVar] = []
         self.fly = [[[math.floor(TIME_SCALE * p.dist[a][b] / p.speed[i]) for b in range(p.n)]
                      for a in range(p.n + p.n_vehicles)] for i in range(p.n_vehicles)]
@@ -90,7 +91,7 @@ class Model:
         for i in range(p.n_vehicles):
             self._vehicle(i)
         for j in range(p.n):
-            takers = [d[j] for d in self.does if d[j] is not None]
+            takers = [lit for d in self.does if (lit := d[j]) is not None]
             self.m.add(sum(takers) == self.done[j])
             if p.pred[j] >= 0:
                 pred = p.pred[j]
@@ -124,10 +125,11 @@ class Model:
         arcs: dict[tuple[int, int], cp_model.IntVar] = {}
         idle = m.new_bool_var(f"idle{i}")
         self.idle.append(idle)
-        circuit = [(0, 0, idle)]
+        circuit: list[cp_model.ArcT] = [(0, 0, idle)]
+        does: dict[int, cp_model.BoolVarT] = {}
         for j in tasks:
             skip = m.new_bool_var(f"skip{i}_{j}")
-            self.does[i][j] = ~skip
+            does[j] = self.does[i][j] = ~skip
             circuit.append((nodes[j], nodes[j], skip))
         reach = p.max_range[i] + 1e-6
         for a in [depot, *tasks]:
@@ -150,11 +152,12 @@ class Model:
         length = sum(math.ceil(SCALE * p.dist[a][b]) * lit for (a, b), lit in arcs.items()
                      if b != depot)
         m.add(length <= int(SCALE * p.max_range[i]))
-        work = sum(self.fly[i][a][b] * lit for (a, b), lit in arcs.items() if b != depot)
-        work += sum(self.service_int[j] * self.does[i][j] for j in tasks)
+        work: cp_model.LinearExpr | int = sum(
+            self.fly[i][a][b] * lit for (a, b), lit in arcs.items() if b != depot)
+        work += sum(self.service_int[j] * does[j] for j in tasks)
         m.add(self.finish[i] >= work)
         for name, amount in p.capacity[i].items():
-            use = [round(1000 * p.use[j]) * self.does[i][j] for j in tasks
+            use = [round(1000 * p.use[j]) * does[j] for j in tasks
                    if p.resource[j] == name]
             if use:
                 m.add(sum(use) <= math.floor(1000 * amount + 1e-6))
@@ -174,11 +177,12 @@ class Model:
                              if a == self.p.n + i_ and j < self.p.n) for i_ in (i, k)}
             self.m.add(first[i] <= first[k]).only_enforce_if(~self.idle[k])
 
-    def utility(self) -> cp_model.LinearExpr:
+    def utility(self) -> cp_model.LinearExprT:
         """``OBJ * U`` as an integer expression, never below the true ``U``."""
         p = self.p
-        terms = [math.ceil(OBJ * p.w_match * p.match[i][j]) * self.does[i][j]
-                 for i in range(p.n_vehicles) for j in range(p.n) if self.does[i][j] is not None]
+        terms = [math.ceil(OBJ * p.w_match * p.match[i][j]) * does
+                 for i in range(p.n_vehicles) for j in range(p.n)
+                 if (does := self.does[i][j]) is not None]
         terms += [-math.floor(OBJ * p.w_dist * p.dist[a][b]) * lit
                   for arcs in self.arcs for (a, b), lit in arcs.items() if b < p.n]
         terms += [-math.floor(OBJ * p.w_time / TIME_SCALE) * f for f in self.finish]
@@ -195,7 +199,9 @@ class Model:
                 m.add_hint(lit, key in chosen)
             m.add_hint(self.idle[i], not routes[i])
             for j in self.tasks[i]:
-                m.add_hint(self.does[i][j], j in routes[i])
+                does = self.does[i][j]
+                assert does is not None  # set for every task in the vehicle's reach
+                m.add_hint(does, j in routes[i])
         for j in range(p.n):
             m.add_hint(self.done[j], j in placed)
         starts, finish = self._integer_schedule(routes)
@@ -248,11 +254,12 @@ def solve(
     """
     problem = Problem(mission)
     model = Model(problem)
-    hinted = hint is not None and problem.evaluate(hint) is not None
-    if hinted:
+    if hint is not None and problem.evaluate(hint) is None:
+        hint = None  # infeasible: neither hinted nor returned
+    if hint is not None:
         model.hint(hint)
     count = sum(model.done)
-    n_hint = sum(map(len, hint)) if hinted else -1
+    n_hint = sum(map(len, hint)) if hint is not None else -1
     info: dict[str, float | int | str | bool] = {}
     if n_hint == problem.n:
         status1, best_count, bound1, phase1 = cp_model.OPTIMAL, problem.n, problem.n, None
@@ -291,6 +298,7 @@ def solve(
         return model.routes(second), info
     if phase1 is not None:
         return model.routes(phase1), info
+    assert hint is not None  # phase 1 is skipped only for a complete hint
     return [list(r) for r in hint], info
 
 

@@ -50,7 +50,9 @@ TIME_SCALE = 1000
 """Milliseconds per second in the time dimension."""
 
 
-def solve(problem: Problem, deadline: Deadline) -> tuple[Routes, dict[str, str | int]]:
+def solve(
+    problem: Problem, deadline: Deadline
+) -> tuple[Routes, dict[str, float | int | str | bool]]:
     """Build and solve the routing model within ``deadline``."""
     p = problem
     n, vehicles = p.n, p.n_vehicles
@@ -116,7 +118,7 @@ def solve(problem: Problem, deadline: Deadline) -> tuple[Routes, dict[str, str |
     params.fallback_to_cp_sat_size_threshold = 0
     params.time_limit.FromMilliseconds(max(10, int(1000 * deadline.left())))
     solution = model.SolveWithParameters(params)
-    status = {"routing_status": int(model.status())}
+    status: dict[str, float | int | str | bool] = {"routing_status": int(model.status())}
     if solution is None:
         return [[] for _ in range(vehicles)], status
     return [_read(manager, model, solution, i, n) for i in range(vehicles)], status

@@ -8,8 +8,13 @@ from pathlib import Path
 
 import pytest
 
-from missions.bench import run_allocation_benchmark
-from missions.cli_commands import add_subcommands, cmd_allocate, cmd_allocators
+from missions.bench import bench_command, run_allocation_benchmark
+from missions.cli_commands import (
+    add_subcommands,
+    bench_command_line,
+    cmd_allocate,
+    cmd_allocators,
+)
 from missions.scenarios import SCALES, load_mission, paper_scenario, save_mission
 
 
@@ -80,5 +85,23 @@ def test_benchmark_smoke(tmp_path: Path) -> None:
     assert small["reference"]["gap_ref"] == 0.0
     assert small["hungarian"]["gap_best"] >= 0.0
     assert (tmp_path / "allocation.md").read_text().count("| hungarian |") == 1
+    first = (tmp_path / "allocation.md").read_text().splitlines()[0]
+    assert first == (f"Produced by `swarmlink bench allocation --out {tmp_path} --seeds 1 "
+                     "--scales small --methods hungarian game reference --pool-seeds 0`")
     assert (tmp_path / "range_time_small.png").stat().st_size > 0
     assert json.loads((tmp_path / "allocation.json").read_text())["runs"]
+
+
+def test_bench_command_line() -> None:
+    parser = argparse.ArgumentParser()
+    add_subcommands(parser.add_subparsers(dest="command", required=True))
+    argv = ["bench", "allocation", "--out", "benchmarks/allocation", "--seeds", "10"]
+    args = parser.parse_args(argv)
+    canonical = "swarmlink bench allocation --out benchmarks/allocation --seeds 10"
+    assert bench_command_line(args, ["pytest"]) == canonical
+    assert bench_command_line(args, ["/usr/bin/swarmlink", *argv]) == canonical
+    assert bench_command_line(args, ["/x/missions/cli_commands.py", *argv]) == (
+        "python -m missions.cli_commands bench allocation --out benchmarks/allocation "
+        "--seeds 10")
+    assert bench_command("out", 2, ["small"], None, 0.5, None, 3) == (
+        "swarmlink bench allocation --out out --seeds 2 --scales small --time-limit 0.5")
