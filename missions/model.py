@@ -108,17 +108,13 @@ class Mission(_Strict):
     @field_validator("vehicles")
     @classmethod
     def _unique_vehicle_ids(cls, vehicles: list[Vehicle]) -> list[Vehicle]:
-        ids = [v.id for v in vehicles]
-        if len(set(ids)) != len(ids):
-            raise ValueError(f"vehicle ids must be unique, got {ids}")
+        _require_unique([v.id for v in vehicles], "vehicle ids")
         return vehicles
 
     @field_validator("targets")
     @classmethod
     def _unique_target_ids(cls, targets: list[Target]) -> list[Target]:
-        ids = [t.id for t in targets]
-        if len(set(ids)) != len(ids):
-            raise ValueError(f"target ids must be unique, got {ids}")
+        _require_unique([t.id for t in targets], "target ids")
         return targets
 
     @model_validator(mode="after")
@@ -187,6 +183,11 @@ class Mission(_Strict):
     def service_s(self, task: Task) -> float:
         """Time a vehicle spends at a task: the hold plus the task's own duration [s]."""
         return self.hold_s + task.duration_s
+
+
+def _require_unique(ids: list[int] | list[str], what: str) -> None:
+    if len(set(ids)) != len(ids):
+        raise ValueError(f"{what} must be unique, got {ids}")
 
 
 def distance(a: Position, b: Position) -> float:
