@@ -283,7 +283,7 @@ class Executor:
                 continue
             if now - state.last_seen > self.settings.vehicle_timeout_s:
                 v.phase = "lost"
-                self._fail_tasks(progress, v, "vehicle lost")
+                self._fail_tasks(progress, v)
                 self._event(
                     progress,
                     "vehicle_lost",
@@ -295,10 +295,10 @@ class Executor:
     def _vehicle_failed(self, progress: MissionProgress, v: VehicleProgress, why: str) -> None:
         v.phase = "failed"
         v.detail = why
-        self._fail_tasks(progress, v, why)
+        self._fail_tasks(progress, v)
         self._event(progress, "vehicle_failed", v.vehicle_id, None, why)
 
-    def _fail_tasks(self, progress: MissionProgress, v: VehicleProgress, why: str) -> None:
+    def _fail_tasks(self, progress: MissionProgress, v: VehicleProgress) -> None:
         for task_id in v.route[v.cursor :]:
             progress.tasks[task_id].status = "failed"
 
@@ -308,7 +308,7 @@ class Executor:
             if v.phase not in TERMINAL_PHASES:
                 v.phase = "failed"
                 v.detail = why
-                self._fail_tasks(progress, v, why)
+                self._fail_tasks(progress, v)
 
     def _event(
         self,

@@ -7,7 +7,7 @@ it as JSON at any moment.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from typing import Any
 
 from missions.model import Mission, Position
@@ -79,7 +79,6 @@ class MissionProgress:
     """Mission time so far [s of vehicle time]."""
     wall_s: float = 0.0
     detail: str = ""
-    extra: dict[str, Any] = field(default_factory=dict)
 
     @classmethod
     def from_plan(cls, mission_id: int, mission: Mission, plan: Plan) -> MissionProgress:

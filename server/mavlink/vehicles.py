@@ -52,7 +52,6 @@ class VehicleState:
     battery_pct: int | None = None
     last_seen: float = field(default_factory=time.monotonic)
     """Wall clock (monotonic) of the latest message [s]."""
-    position_seq: int = 0
 
     def public(self) -> dict[str, object]:
         """The JSON-friendly view served by the API."""
@@ -138,7 +137,6 @@ class VehicleRegistry:
         state.position = ned_to_enu((msg.x, msg.y, msg.z))
         state.velocity = ned_to_enu((msg.vx, msg.vy, msg.vz))
         state.time_s = msg.time_boot_ms / 1000.0
-        state.position_seq += 1
         self.fresh_position.set()
 
     def _global_position(self, state: VehicleState, msg: mavlink2.MAVLink_message) -> None:
