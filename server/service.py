@@ -102,7 +102,9 @@ class MissionService:
         planned = mission.with_positions(
             {k: s.position for k, s in alive.items() if s.position}, override=True
         )
-        plan = await asyncio.to_thread(allocate, planned, method, seed=seed)
+        plan = await asyncio.to_thread(
+            allocate, planned, method, seed=seed, time_limit_s=self.settings.plan_time_limit_s
+        )
         if self._busy():
             raise SubmissionError(409, "a mission is already flying; wait for it to finish")
         mission_id = self.store.add_mission(

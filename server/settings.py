@@ -48,6 +48,7 @@ class Settings(BaseSettings):
     bound_horizontal_m: float = Field(1000.0, gt=0, description="|x|, |y| limit for targets [m].")
     bound_alt_min_m: float = Field(2.0, ge=0, description="Lowest target altitude [m].")
     bound_alt_max_m: float = Field(120.0, gt=0, description="Highest target altitude [m].")
+    plan_time_limit_s: float = Field(5.0, gt=0, description="Allocator wall-time budget [s].")
     default_allocator: str = Field(
         "hungarian", description="Allocator used when a mission names none."
     )
