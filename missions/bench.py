@@ -8,6 +8,11 @@ are measured on the positive score ``S = U + alpha + beta`` (in [0, 1], see
 ``gap_best`` against the best plan any method found for that instance.
 Completion is reported absolute and relative to the most tasks any method
 completed (the reference's maximum, proven where ``max_done_proven``).
+
+An optional section (``--long-budgets``, off by default) gives ``routing``
+and ``lns`` the same longer budgets (:data:`LONG_BUDGETS`) on a few seeds and
+measures each run's gap against the best known plan of its instance: the
+reference's, or any run's at any budget.
 """
 
 from __future__ import annotations
@@ -25,6 +30,7 @@ from tqdm import tqdm
 from missions.allocators import allocate, allocator_names
 from missions.bench_report import (
     command_line,
+    long_budget_table,
     pool_table,
     reference_table,
     scatter,
@@ -39,6 +45,10 @@ TIME_LIMITS = {"small": 1.0, "medium": 1.0, "large": 5.0}
 """Budget of every method per scale [s]."""
 REFERENCE_LIMITS = {"small": 10.0, "medium": 20.0, "large": 30.0}
 """Budget of the reference solver per scale [s]."""
+LONG_BUDGETS = {"medium": (5.0, 30.0), "large": (30.0,)}
+"""Per scale the equal budgets of the longer-budgets section [s]."""
+LONG_METHODS = ("routing", "lns")
+"""The methods the longer-budgets section compares."""
 POOL_SIZES = (20, 60, 100, 200, 500)
 POOL_METHODS = ("mtsp", "mtsp_makespan", "hungarian", "sequential")
 POOL_ONLY = {"mtsp", "mtsp_makespan"}
@@ -108,7 +118,8 @@ def run_pool_benchmark(sizes: tuple[int, ...] = POOL_SIZES, seeds: int = 3,
 def bench_command(
     out_dir: Path | str, seeds: int = 10, scales: Sequence[str] = ("small", "medium", "large"),
     methods: Sequence[str] | None = None, time_limit_s: float | None = None,
-    reference_time_s: float | None = None, pool_seeds: int = 3,
+    reference_time_s: float | None = None, pool_seeds: int = 3, *,
+    long_budgets: bool = False,
 ) -> str:
     """The canonical ``swarmlink bench allocation`` command for these options.
 
@@ -126,6 +137,8 @@ def bench_command(
         argv += ["--reference-time-limit", f"{reference_time_s:g}"]
     if pool_seeds != 3:
         argv += ["--pool-seeds", str(pool_seeds)]
+    if long_budgets:
+        argv += ["--long-budgets"]
     return shlex.join(argv)
 
 
@@ -165,4 +178,51 @@ def run_allocation_benchmark(
     (out_dir / "allocation.md").write_text(table)
     scatter(rows, out_dir)
     log.info("benchmark written to %s", out_dir)
+    return result
+
+
+def run_long_budget_instance(scale: str, seed: int, budgets: Sequence[float],
+                             methods: Sequence[str] = LONG_METHODS,
+                             reference_s: float | None = None) -> list[dict[str, Any]]:
+    """Each method at each budget on one instance, gaps against its best known plan."""
+    mission = paper_scenario(scale, seed)
+    ref_s = reference_s if reference_s is not None else REFERENCE_LIMITS[scale]
+    plan = allocate(mission, "reference", seed=seed, time_limit_s=ref_s)
+    rows: list[dict[str, Any]] = [{"scale": scale, "seed": seed, "method": "reference",
+                                   "budget_s": ref_s, **plan.metrics, "info": plan.info}]
+    for budget in budgets:
+        for method in methods:
+            plan = allocate(mission, method, seed=seed, time_limit_s=budget)
+            rows.append({"scale": scale, "seed": seed, "method": method, "budget_s": budget,
+                         **plan.metrics, "info": plan.info})
+    best = max(rows, key=lambda r: (r["tasks_done"], r["utility"]))
+    for r in rows:
+        r["completion_rel"] = r["tasks_done"] / best["tasks_done"] if best["tasks_done"] else 1.0
+        r["gap_best"] = 100 * (_score(best) - _score(r)) / _score(best)
+        r["best_method"] = best["method"]
+    return rows
+
+
+def run_long_budgets(
+    out_dir: Path, seeds: int = 5, budgets: dict[str, tuple[float, ...]] | None = None,
+    methods: Sequence[str] = LONG_METHODS, progress: bool = True,
+    reference_time_s: float | None = None, command: str | None = None,
+) -> dict[str, Any]:
+    """The longer-budgets section: write ``long_budgets.md`` and ``long_budgets.json``.
+
+    ``budgets`` maps each scale to its budgets [s] (default :data:`LONG_BUDGETS`);
+    ``command`` is stated on the first line of ``long_budgets.md``.
+    """
+    out_dir.mkdir(parents=True, exist_ok=True)
+    chosen = budgets or LONG_BUDGETS
+    rows: list[dict[str, Any]] = []
+    jobs = [(scale, seed) for scale in chosen for seed in range(seeds)]
+    for scale, seed in tqdm(jobs, desc="long budgets", disable=not progress):
+        rows += run_long_budget_instance(scale, seed, chosen[scale], methods, reference_time_s)
+    result: dict[str, Any] = {"budgets_s": chosen, "methods": list(methods), "runs": rows}
+    (out_dir / "long_budgets.json").write_text(json.dumps(result, indent=1, default=str))
+    if command is None:
+        command = bench_command(out_dir, seeds, long_budgets=True)
+    (out_dir / "long_budgets.md").write_text(command_line(command) + long_budget_table(rows))
+    log.info("longer-budgets section written to %s", out_dir)
     return result

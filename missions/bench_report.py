@@ -75,6 +75,33 @@ def reference_table(rows: list[dict[str, Any]]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def long_budget_table(rows: list[dict[str, Any]]) -> str:
+    """Markdown: per scale, budget and method the gap to the best known plan (mean ± sd)."""
+    if not rows:
+        return ""
+    lines = ["### longer budgets: gap to the best known plan per instance", "",
+             "Best known: the best plan of the instance over the reference and every run "
+             "at every budget; gaps on the score `U + alpha + beta`.", "",
+             "| scale | budget [s] | method | runs | gap best [%] | gap best max [%] "
+             "| runs within 1% | compl./max | wall [s] | all constraints |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    keys = dict.fromkeys((r["scale"], r["budget_s"], r["method"]) for r in rows)
+    for scale, budget, method in keys:
+        group = [r for r in rows if (r["scale"], r["budget_s"], r["method"])
+                 == (scale, budget, method)]
+        gaps = [float(r["gap_best"]) for r in group]
+        rel = [float(r["completion_rel"]) for r in group]
+        walls = [float(r["wall_time_s"]) for r in group]
+        sd = statistics.stdev(gaps) if len(gaps) > 1 else 0.0
+        ok = statistics.fmean(float(r["constraints_ok"]) for r in group)
+        lines.append(
+            f"| {scale} | {budget:g} | {method} | {len(group)} "
+            f"| {statistics.fmean(gaps):.2f} ± {sd:.2f} | {max(gaps):.2f} "
+            f"| {sum(g <= 1.0 for g in gaps)}/{len(group)} | {statistics.fmean(rel):.3f} "
+            f"| {statistics.fmean(walls):.2f} | {100 * ok:.0f}% |")
+    return "\n".join(lines) + "\n"
+
+
 def pool_table(pools: list[dict[str, Any]]) -> str:
     """Markdown: mean total distance and makespan per pool size and method."""
     if not pools:

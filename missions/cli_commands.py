@@ -56,11 +56,20 @@ def bench_command_line(args: argparse.Namespace, argv: list[str] | None = None) 
                 else "swarmlink")
         return f"{prog} {shlex.join(argv[1:])}"
     return bench_command(args.out, args.seeds, args.scales, args.methods, args.time_limit,
-                         args.reference_time_limit, args.pool_seeds)
+                         args.reference_time_limit, args.pool_seeds,
+                         long_budgets=bool(getattr(args, "long_budgets", False)))
 
 
 def _bench(args: argparse.Namespace) -> int:
-    from missions.bench import run_allocation_benchmark
+    from missions.bench import run_allocation_benchmark, run_long_budgets
+
+    if getattr(args, "long_budgets", False):
+        long = run_long_budgets(Path(args.out), seeds=args.seeds,
+                                reference_time_s=args.reference_time_limit,
+                                progress=not args.no_progress, command=bench_command_line(args))
+        print((Path(args.out) / "long_budgets.md").read_text())
+        print(json.dumps({"runs": len(long["runs"]), "out": args.out}))
+        return 0
 
     result = run_allocation_benchmark(
         Path(args.out), seeds=args.seeds, scales=tuple(args.scales),
@@ -94,6 +103,9 @@ def add_subcommands(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--reference-time-limit", type=float, default=None,
                    help="budget of the reference [s] (default per scale: 10, 20, 30)")
     p.add_argument("--pool-seeds", type=int, default=3, help="0 skips the waypoint pools")
+    p.add_argument("--long-budgets", action="store_true",
+                   help="run only the longer-budgets section instead (routing and lns at "
+                        "5 and 30 s on medium, 30 s on large; writes long_budgets.md/.json)")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=_bench)
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import itertools
+from pathlib import Path
 
 import pytest
 
@@ -124,6 +125,32 @@ def test_routing_repair_keeps_plans_feasible() -> None:
     dropped = repair(problem, too_long)
     assert dropped > 0
     assert problem.evaluate(too_long) is not None
+
+
+@pytest.mark.parametrize("seed", [0, 2, 4])
+def test_routing_completes_what_reference_proves_possible(seed: int) -> None:
+    mission = paper_scenario("small", seed)
+    ref = allocate(mission, "reference", seed=seed, time_limit_s=10)
+    assert ref.info["max_done_proven"] is True
+    plan = allocate(mission, "routing", seed=seed, time_limit_s=0.5)
+    assert plan.metrics["constraints_ok"] is True
+    assert plan.metrics["tasks_done"] == ref.metrics["tasks_done"]
+    assert plan.info["repaired"] == 0
+
+
+def test_long_budget_section_on_a_tiny_run(tmp_path: Path) -> None:
+    from missions.bench import bench_command, run_long_budgets
+
+    result = run_long_budgets(tmp_path, seeds=1, budgets={"small": (0.2,)},
+                              reference_time_s=2, progress=False)
+    methods = {(r["method"], r["budget_s"]) for r in result["runs"]}
+    assert methods == {("reference", 2), ("routing", 0.2), ("lns", 0.2)}
+    assert min(r["gap_best"] for r in result["runs"]) == pytest.approx(0.0)
+    assert all(r["gap_best"] >= -1e-9 for r in result["runs"])
+    text = (tmp_path / "long_budgets.md").read_text()
+    assert text.startswith(f"Produced by `{bench_command(tmp_path, 1, long_budgets=True)}`")
+    assert "| small | 0.2 | routing | 1 |" in text
+    assert (tmp_path / "long_budgets.json").exists()
 
 
 def test_lns_reaches_reference_on_small() -> None:

@@ -103,5 +103,8 @@ def test_bench_command_line() -> None:
     assert bench_command_line(args, ["/x/missions/cli_commands.py", *argv]) == (
         "python -m missions.cli_commands bench allocation --out benchmarks/allocation "
         "--seeds 10")
+    long = parser.parse_args([*argv[:-1], "5", "--long-budgets"])
+    assert bench_command_line(long, ["pytest"]) == (
+        "swarmlink bench allocation --out benchmarks/allocation --seeds 5 --long-budgets")
     assert bench_command("out", 2, ["small"], None, 0.5, None, 3) == (
         "swarmlink bench allocation --out out --seeds 2 --scales small --time-limit 0.5")
