@@ -19,7 +19,7 @@ from server.mavlink.commands import Commander
 from server.mavlink.link import MavlinkLink
 from server.mavlink.tlog import TlogWriter, tlog_path
 from server.mavlink.vehicles import VehicleRegistry
-from server.service import MissionService
+from server.service import MissionService, SubmissionError, submission_error_response
 from server.settings import Settings
 from server.storage import Store
 
@@ -69,6 +69,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         lifespan=lifespan,
         description="MAVLink swarm mission server: submit missions, watch them flown.",
     )
+    app.add_exception_handler(SubmissionError, submission_error_response)
     app.include_router(missions.router, prefix="/api/v1")
     app.include_router(vehicles.router, prefix="/api/v1")
     app.include_router(plans.router, prefix="/api/v1")

@@ -11,6 +11,8 @@ import asyncio
 import logging
 from typing import Any
 
+from fastapi.responses import JSONResponse
+
 from missions.allocators import allocate, allocator_names
 from missions.model import Mission
 from server.control.base import Controller
@@ -32,6 +34,25 @@ class SubmissionError(Exception):
         self.status = status
         self.message = message
         self.loc = loc or []
+
+
+def require_allocator(method: str) -> None:
+    """Reject an allocator name the registry does not know (422 on the ``method`` query)."""
+    if method not in allocator_names():
+        raise SubmissionError(
+            422,
+            f"unknown allocator {method!r}; known: {', '.join(allocator_names())}",
+            ["query", "method"],
+        )
+
+
+def submission_error_response(_request: object, exc: Exception) -> JSONResponse:
+    """The HTTP answer to a :class:`SubmissionError`, in FastAPI's error shape for 422."""
+    assert isinstance(exc, SubmissionError)
+    detail: object = exc.message
+    if exc.status == 422:
+        detail = [{"loc": exc.loc, "msg": exc.message, "type": "value_error"}]
+    return JSONResponse(status_code=exc.status, content={"detail": detail})
 
 
 class MissionService:
@@ -80,12 +101,7 @@ class MissionService:
         The allocator runs in a worker thread so telemetry keeps flowing while it plans.
         """
         method = method or self.settings.default_allocator
-        if method not in allocator_names():
-            raise SubmissionError(
-                422,
-                f"unknown allocator {method!r}; known: {', '.join(allocator_names())}",
-                ["query", "method"],
-            )
+        require_allocator(method)
         self.check_bounds(mission)
         if self._busy():
             raise SubmissionError(409, "a mission is already flying; wait for it to finish")
@@ -105,7 +121,7 @@ class MissionService:
         plan = await asyncio.to_thread(
             allocate, planned, method, seed=seed, time_limit_s=self.settings.plan_time_limit_s
         )
-        if self._busy():
+        if self._busy():  # again: another submission may have started while this one planned
             raise SubmissionError(409, "a mission is already flying; wait for it to finish")
         mission_id = self.store.add_mission(
             mission.name, method, mission.model_dump(mode="json"), plan.model_dump(mode="json"), {}

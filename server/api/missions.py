@@ -13,7 +13,6 @@ from pydantic import BaseModel
 
 from missions.model import Mission
 from server.api.deps import ServiceDep
-from server.service import SubmissionError
 
 router = APIRouter(prefix="/missions", tags=["missions"])
 
@@ -34,15 +33,7 @@ async def submit_mission(
     seed: int = Query(0, description="Seed for randomised allocators."),
 ) -> MissionCreated:
     """Validate, plan and start flying a mission."""
-    try:
-        mission_id, plan = await service.submit(mission, method, seed)
-    except SubmissionError as exc:
-        detail: Any = (
-            exc.message
-            if exc.status != 422
-            else [{"loc": exc.loc, "msg": exc.message, "type": "value_error"}]
-        )
-        raise HTTPException(exc.status, detail=detail) from None
+    mission_id, plan = await service.submit(mission, method, seed)
     return MissionCreated(id=mission_id, status="running", plan=plan)
 
 

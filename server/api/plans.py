@@ -7,9 +7,10 @@ from typing import Any
 
 from fastapi import APIRouter, HTTPException, Query
 
-from missions.allocators import allocate, allocator_names
+from missions.allocators import allocate
 from missions.model import Mission
 from server.api.deps import RegistryDep, SettingsDep
+from server.service import require_allocator
 
 router = APIRouter(tags=["plans"])
 
@@ -24,17 +25,7 @@ async def plan_mission(
     time_limit_s: float | None = Query(None, gt=0, description="Allocator wall-time budget [s]."),
 ) -> dict[str, Any]:
     """The plan and its metrics; vehicles without a position take their reported one."""
-    if method not in allocator_names():
-        raise HTTPException(
-            422,
-            detail=[
-                {
-                    "loc": ["query", "method"],
-                    "type": "value_error",
-                    "msg": f"unknown allocator {method!r}; known: {', '.join(allocator_names())}",
-                }
-            ],
-        )
+    require_allocator(method)
     alive = registry.alive(settings.vehicle_timeout_s)
     planned = mission.with_positions({v.system_id: v.position for v in alive if v.position})
     missing = [v.id for v in planned.vehicles if v.position is None]
