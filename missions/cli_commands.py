@@ -1,8 +1,9 @@
 """Command-line subcommands of the missions package (the presentation layer).
 
-``add_subcommands(subparsers)`` adds ``allocators``, ``allocate`` and
-``bench allocation`` to any argparse program; each parser's ``func`` takes
-the parsed arguments and returns an exit code.
+``add_subcommands(subparsers)`` adds ``allocators`` and ``allocate`` to any
+argparse program and ``add_bench_subcommands(kinds)`` adds ``allocation`` to
+its ``bench`` group; each parser's ``func`` takes the parsed arguments and
+returns an exit code.
 """
 
 from __future__ import annotations
@@ -82,7 +83,7 @@ def _bench(args: argparse.Namespace) -> int:
 
 
 def add_subcommands(subparsers: argparse._SubParsersAction) -> None:
-    """Register ``allocators``, ``allocate`` and ``bench allocation``."""
+    """Register ``allocators`` and ``allocate``."""
     p = subparsers.add_parser("allocators", help="list the registered allocation methods")
     p.set_defaults(func=_allocators)
     p = subparsers.add_parser("allocate", help="plan a mission JSON file, print the plan")
@@ -91,8 +92,10 @@ def add_subcommands(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--time-limit", type=float, default=None, help="wall-clock budget [s]")
     p.set_defaults(func=_allocate)
-    bench = subparsers.add_parser("bench", help="benchmarks")
-    kinds = bench.add_subparsers(dest="bench_kind", required=True)
+
+
+def add_bench_subcommands(kinds: argparse._SubParsersAction) -> None:
+    """Register ``allocation`` under the program's ``bench`` group."""
     p = kinds.add_parser("allocation", help="every allocator on the paper's scales")
     p.add_argument("--out", default="benchmarks/allocation")
     p.add_argument("--seeds", type=int, default=10)
@@ -110,11 +113,19 @@ def add_subcommands(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_bench)
 
 
+def build_parser(prog: str = "missions") -> argparse.ArgumentParser:
+    """This package's commands alone: ``allocators``, ``allocate``, ``bench allocation``."""
+    parser = argparse.ArgumentParser(prog=prog)
+    commands = parser.add_subparsers(dest="command", required=True)
+    add_subcommands(commands)
+    bench = commands.add_parser("bench", help="benchmarks")
+    add_bench_subcommands(bench.add_subparsers(dest="bench_kind", required=True))
+    return parser
+
+
 def main(argv: list[str] | None = None) -> int:
     """Stand-alone entry: ``python -m missions.cli_commands allocators``."""
-    parser = argparse.ArgumentParser(prog="missions")
-    add_subcommands(parser.add_subparsers(dest="command", required=True))
-    args = parser.parse_args(argv)
+    args = build_parser().parse_args(argv)
     return args.func(args)
 
 

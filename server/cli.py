@@ -122,9 +122,12 @@ def build_parser() -> argparse.ArgumentParser:
     add_up(sub)
     _add_serve(sub)
     _add_sitl(sub)
-    from missions.cli_commands import add_subcommands
+    from missions import cli_commands as missions_cli
 
-    add_subcommands(sub)
+    missions_cli.add_subcommands(sub)
+    bench = sub.add_parser("bench", help="benchmarks (allocation, ...)")
+    bench_kinds = bench.add_subparsers(dest="bench_kind", required=True, metavar="KIND")
+    missions_cli.add_bench_subcommands(bench_kinds)
     return parser
 
 

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 import json
 from pathlib import Path
 
@@ -10,8 +9,8 @@ import pytest
 
 from missions.bench import bench_command, run_allocation_benchmark
 from missions.cli_commands import (
-    add_subcommands,
     bench_command_line,
+    build_parser,
     cmd_allocate,
     cmd_allocators,
 )
@@ -64,8 +63,7 @@ def test_cli_commands(tmp_path: Path) -> None:
 
 
 def test_add_subcommands_parses(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    parser = argparse.ArgumentParser()
-    add_subcommands(parser.add_subparsers(dest="command", required=True))
+    parser = build_parser()
     save_mission(paper_scenario("small", 0), tmp_path / "m.json")
     args = parser.parse_args(["allocate", str(tmp_path / "m.json"), "--method", "game",
                               "--seed", "2", "--time-limit", "0.5"])
@@ -93,8 +91,7 @@ def test_benchmark_smoke(tmp_path: Path) -> None:
 
 
 def test_bench_command_line() -> None:
-    parser = argparse.ArgumentParser()
-    add_subcommands(parser.add_subparsers(dest="command", required=True))
+    parser = build_parser()
     argv = ["bench", "allocation", "--out", "benchmarks/allocation", "--seeds", "10"]
     args = parser.parse_args(argv)
     canonical = "swarmlink bench allocation --out benchmarks/allocation --seeds 10"
