@@ -115,7 +115,7 @@ def _quat_to_rot(qx: float, qy: float, qz: float, qw: float) -> list[float]:
 
 
 class _Body:
-    __slots__ = ("uid", "model", "rpm", "rpm_cmd", "state", "rotors", "km_over_kf")
+    __slots__ = ("uid", "model", "rpm", "rpm_cmd", "state", "rotors", "km_over_kf", "com_h")
 
     def __init__(self, uid: int, model: VehicleModel) -> None:
         self.uid = uid
@@ -125,6 +125,7 @@ class _Body:
         self.state = RigidState()
         self.rotors = rotor_positions(model.arm_m)
         self.km_over_kf = model.km / model.kf
+        self.com_h = model.com_height_m
 
 
 class World:
@@ -148,6 +149,8 @@ class World:
         self.client: int = p.connect(p.GUI if gui else p.DIRECT)
         self._gui = gui
         self._bodies: list[_Body] = []
+        self.wind_enu: tuple[float, float, float] = (0.0, 0.0, 0.0)
+        """Steady wind [m/s; ENU]: drag acts on the velocity relative to the air."""
         cid = self.client
         p.setGravity(0.0, 0.0, -GRAVITY_MPS2, physicsClientId=cid)
         p.setTimeStep(self.dt, physicsClientId=cid)
@@ -261,9 +264,10 @@ class World:
         r = s.rot
         fx, fy, fz = thrust * r[2], thrust * r[5], thrust * r[8]
         if drag:
-            dx, dy, dz = drag_force(s.vx, s.vy, s.vz, m.drag_lin, m.drag_quad)
+            wx, wy, wz = self.wind_enu
+            dx, dy, dz = drag_force(s.vx - wx, s.vy - wy, s.vz - wz, m.drag_lin, m.drag_quad)
             fx, fy, fz = fx + dx, fy + dy, fz + dz
-        com = [s.x, s.y, s.z + m.com_height_m]
+        com = [s.x, s.y, s.z + body.com_h]
         p.applyExternalForce(body.uid, -1, [fx, fy, fz], com, p.WORLD_FRAME, physicsClientId=cid)
         torque = [
             r[0] * tx + r[1] * ty + r[2] * tz,
@@ -277,7 +281,7 @@ class World:
         pos, orn = p.getBasePositionAndOrientation(body.uid, physicsClientId=cid)
         lin, ang = p.getBaseVelocity(body.uid, physicsClientId=cid)
         s = body.state
-        s.x, s.y, s.z = pos[0], pos[1], pos[2] - body.model.com_height_m
+        s.x, s.y, s.z = pos[0], pos[1], pos[2] - body.com_h
         s.qx, s.qy, s.qz, s.qw = orn
         s.vx, s.vy, s.vz = lin
         r = _quat_to_rot(orn[0], orn[1], orn[2], orn[3])

@@ -56,6 +56,16 @@ def _match(
         for j, spec in enumerate(available):
             if state.can_take(spec):
                 cost[i, j] = distance(state.position, spec.position)
+    return [(free[i], available[j]) for i, j in min_cost_matching(cost)]
+
+
+def min_cost_matching(cost: np.ndarray) -> list[tuple[int, int]]:
+    """Rows matched to columns minimising the summed cost; entries >= 1e12 are forbidden.
+
+    The one global matching step of this allocator, shared with the online
+    waypoint pool of the swarm controller (which matches live positions).
+    """
+    if cost.size == 0:
+        return []
     rows, cols = linear_sum_assignment(cost)
-    return [(free[i], available[j]) for i, j in zip(rows, cols, strict=True)
-            if cost[i, j] < _INFEASIBLE]
+    return [(int(i), int(j)) for i, j in zip(rows, cols, strict=True) if cost[i, j] < _INFEASIBLE]

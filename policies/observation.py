@@ -1,0 +1,145 @@
+"""The per-vehicle observation of the learned controller, and how its actions become set-points.
+
+One function builds the observation from a `FleetObservation`, for training
+and for flight alike, so the server feeds the network exactly what it was
+trained on. Every row is one vehicle; the network's weights are shared, so a
+fleet of any size is one batch.
+
+Layout (version `OBS_VERSION`), in this order:
+
+* own state: position / 20 m (3), roll, pitch, sin and cos of yaw (4),
+  velocity / speed limit (3), body rates / 5 rad/s (3);
+* the last ``HISTORY`` actions, newest first (3 each);
+* waypoint: unit direction (3), log(1 + distance) (1), has-target (1),
+  log(1 + available waypoints) (1), own completions / 10 (1);
+* the guidance velocity / speed limit (3);
+* airframe: speed limit / 10 m/s (1), near-miss distance [m] (1);
+* the K nearest other airborne vehicles, nearest first, each: relative
+  position / scale (3), relative velocity / speed limit (3), distance / scale
+  (1), time to closest approach / 5 s (1), closest-approach distance / scale
+  (1), mask (1); the scale is four near-miss distances, padding is zeros.
+
+Non-finite inputs become zeros and every feature is clipped to +-10.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from policies.base import FleetObservation
+from policies.guidance import guidance_velocity
+
+OBS_VERSION = 1
+HISTORY = 5
+"""Actions remembered: 0.5 s at the 10 Hz control rate."""
+OWN_FEATURES = 13 + 3 * HISTORY + 7 + 3 + 2
+NEIGHBOUR_FEATURES = 10
+
+
+@dataclass(frozen=True)
+class ObservationSpec:
+    """What fixes the observation's layout: a policy is only valid for one spec."""
+
+    neighbours: int = 6
+    """K: how many nearest neighbours each vehicle sees."""
+    version: int = OBS_VERSION
+
+    @property
+    def size(self) -> int:
+        return OWN_FEATURES + NEIGHBOUR_FEATURES * self.neighbours
+
+    def as_dict(self) -> dict[str, int]:
+        return {"version": self.version, "neighbours": self.neighbours, "size": self.size}
+
+
+@dataclass(frozen=True)
+class ActionSpec:
+    """How a normalised action in [-1, 1]^3 becomes a velocity correction [m/s]."""
+
+    horizontal_fraction: float = 1.0
+    """Largest horizontal correction, as a fraction of the speed limit."""
+    vertical_mps: float = 1.0
+    """Largest vertical correction [m/s]."""
+    max_vertical_mps: float = 2.0
+    """Vertical set-point limit after the correction [m/s]."""
+
+    def setpoints(self, obs: FleetObservation, actions: np.ndarray) -> np.ndarray:
+        """Guidance + bounded correction, clipped to each vehicle's speed limits."""
+        a = np.clip(np.nan_to_num(np.asarray(actions, dtype=float)), -1.0, 1.0)
+        vmax = obs.max_speed_mps
+        corr = np.empty_like(a)
+        corr[:, :2] = a[:, :2] * (self.horizontal_fraction * vmax)[:, None]
+        corr[:, 2] = a[:, 2] * self.vertical_mps
+        v = guidance_velocity(obs, max_vertical_mps=self.max_vertical_mps) + corr
+        speed = np.linalg.norm(v[:, :2], axis=1)
+        scale = np.where(speed > vmax, vmax / np.maximum(speed, 1e-9), 1.0)
+        v[:, :2] *= scale[:, None]
+        v[:, 2] = np.clip(v[:, 2], -self.max_vertical_mps, self.max_vertical_mps)
+        return v
+
+
+def build_observation(
+    obs: FleetObservation,
+    history: np.ndarray,
+    near_miss_m: float,
+    spec: ObservationSpec,
+) -> np.ndarray:
+    """(N, spec.size) float32 observations; ``history`` is (N, HISTORY, 3), newest first."""
+    n = len(obs)
+    vmax = np.maximum(np.asarray(obs.max_speed_mps, dtype=float), 0.1)
+    pos, vel = obs.positions, obs.velocities
+    att = obs.attitudes if obs.attitudes is not None else np.zeros((n, 3))
+    rates = obs.body_rates if obs.body_rates is not None else np.zeros((n, 3))
+    has = obs.target_mask()
+    rel = obs.targets - pos
+    dist = np.linalg.norm(rel, axis=1)
+    unit = np.where(has[:, None], rel / np.maximum(dist, 1e-6)[:, None], 0.0)
+    avail = obs.available if obs.available is not None else np.zeros(n)
+    done = obs.completed if obs.completed is not None else np.zeros(n)
+    own = [
+        pos / 20.0,
+        att[:, 0:1], att[:, 1:2], np.sin(att[:, 2:3]), np.cos(att[:, 2:3]),
+        vel / vmax[:, None],
+        rates / 5.0,
+        history.reshape(n, -1),
+        unit, np.log1p(np.where(has, dist, 0.0))[:, None], has[:, None].astype(float),
+        np.log1p(np.asarray(avail, float))[:, None], np.asarray(done, float)[:, None] / 10.0,
+        guidance_velocity(obs) / vmax[:, None],
+        (vmax / 10.0)[:, None], np.full((n, 1), near_miss_m),
+    ]
+    neigh = _neighbour_features(obs, vmax, 4.0 * near_miss_m, spec.neighbours)
+    out = np.concatenate([*own, neigh], axis=1)
+    out = np.nan_to_num(out, nan=0.0, posinf=0.0, neginf=0.0)
+    return np.clip(out, -10.0, 10.0).astype(np.float32)
+
+
+def _neighbour_features(
+    obs: FleetObservation, vmax: np.ndarray, scale: float, k: int
+) -> np.ndarray:
+    n = len(obs)
+    out = np.zeros((n, k, NEIGHBOUR_FEATURES))
+    others_p, others_v = obs.all_positions(), obs.all_velocities()
+    m = len(others_p)
+    if k == 0 or m < 2:
+        return out.reshape(n, -1)
+    rel_p = others_p[None, :, :] - obs.positions[:, None, :]
+    rel_v = others_v[None, :, :] - obs.velocities[:, None, :]
+    d = np.linalg.norm(rel_p, axis=2)
+    d[np.arange(n), np.arange(n)] = np.inf
+    order = np.argsort(d, axis=1)[:, :k]
+    rows = np.arange(n)[:, None]
+    p_k, v_k, d_k = rel_p[rows, order], rel_v[rows, order], d[rows, order]
+    valid = np.isfinite(d_k)
+    vv = (v_k * v_k).sum(axis=2)
+    t_cpa = np.clip(-(p_k * v_k).sum(axis=2) / np.maximum(vv, 1e-6), 0.0, 5.0)
+    d_cpa = np.linalg.norm(p_k + v_k * t_cpa[..., None], axis=2)
+    kk = order.shape[1]
+    feats = np.concatenate([
+        p_k / scale, v_k / vmax[:, None, None], d_k[..., None] / scale,
+        t_cpa[..., None] / 5.0, d_cpa[..., None] / scale, np.ones((n, kk, 1)),
+    ], axis=2)
+    feats[~valid] = 0.0
+    out[:, :kk] = feats
+    return out.reshape(n, -1)
