@@ -39,7 +39,7 @@ class RewardConfig:
     spacing_low_units: float = 1.5
     spacing_high_units: float = 4.0
     near_miss: float = -1.0
-    """Per neighbour inside the near-miss distance, beyond the thesis: near-misses are the metric."""
+    """Per neighbour inside the near-miss distance (beyond the thesis)."""
     completion: float = 20.0
     completion_decay: float = 0.2
     completion_floor: float = 0.3

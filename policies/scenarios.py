@@ -36,7 +36,7 @@ class Scenario:
 def _starts_in(
     n: int, bounds: Bounds, spacing_m: float, rng: np.random.Generator
 ) -> np.ndarray:
-    """``n`` start points inside ``bounds`` (altitude mid-volume), ``spacing_m`` apart if possible."""
+    """``n`` start points in ``bounds`` (altitude mid-volume), ``spacing_m`` apart if possible."""
     lo, hi = np.asarray(bounds[0], float), np.asarray(bounds[1], float)
     mid = 0.5 * (lo[2] + hi[2])
     flat = ((lo[0], lo[1], mid), (hi[0], hi[1], mid))
