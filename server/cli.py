@@ -123,11 +123,13 @@ def build_parser() -> argparse.ArgumentParser:
     _add_serve(sub)
     _add_sitl(sub)
     from missions import cli_commands as missions_cli
+    from policies import cli as policies_cli
 
     missions_cli.add_subcommands(sub)
     bench = sub.add_parser("bench", help="benchmarks (allocation, ...)")
     bench_kinds = bench.add_subparsers(dest="bench_kind", required=True, metavar="KIND")
     missions_cli.add_bench_subcommands(bench_kinds)
+    policies_cli.add_bench_subcommands(bench_kinds)
     return parser
 
 

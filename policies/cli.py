@@ -1,0 +1,222 @@
+"""Command-line registration of the controller commands.
+
+The composition root (``server.cli``) owns the program and its command
+groups; ``add_bench_subcommands(kinds)`` adds ``controller`` to its ``bench``
+group. Every parser's ``func`` takes the parsed arguments and returns an exit
+code; ``print`` lives here only.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shlex
+import sys
+from pathlib import Path
+
+
+def _command_line(group: str, kind: str, argv: list[str] | None = None) -> str:
+    """The command as typed when it was a ``GROUP KIND`` call, else empty."""
+    argv = sys.argv if argv is None else argv
+    if group in argv and kind in argv:
+        return f"swarmlink {shlex.join(argv[argv.index(group) :])}"
+    return ""
+
+
+def _pin(cpu: int | None) -> None:
+    if cpu is None:
+        return
+    try:
+        os.sched_setaffinity(0, {cpu})
+    except OSError as exc:
+        raise SystemExit(f"swarmlink: error: cannot pin to CPU {cpu}: {exc.strerror}") from None
+
+
+def _bench_controller(args: argparse.Namespace) -> int:
+    from policies.bench import BenchConfig, run_controller_benchmark
+
+    _pin(args.cpu)
+    cfg = BenchConfig(
+        sizes=tuple(args.sizes),
+        inference_sizes=tuple(args.inference_sizes),
+        controllers=tuple(args.controllers),
+        model=args.model,
+        blocks=args.blocks,
+        block_steps=args.block_steps,
+        resets=args.resets,
+        seed=args.seed,
+        policy=args.policy,
+    )
+    out = Path(args.out)
+    run_controller_benchmark(
+        out, cfg, progress=not args.no_progress, command=_command_line("bench", "controller")
+    )
+    print((out / "controller.md").read_text(), end="")
+    return 0
+
+
+def _positive(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
+    return value
+
+
+def add_bench_subcommands(kinds: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    """Register ``controller`` under the program's ``bench`` group."""
+    p = kinds.add_parser(
+        "controller",
+        help="environment vs bare physics speed, resets, controller inference",
+        description="Speed of the training environment against the bare physics of the same "
+        "fleet, reset time, and each controller's batched evaluation time per control tick.",
+    )
+    p.add_argument("--out", default="benchmarks/controller", help="where the JSON and .md go")
+    p.add_argument(
+        "--sizes",
+        nargs="+",
+        type=_positive,
+        default=[6, 20],
+        help="fleet sizes of the environment and physics figures",
+    )
+    p.add_argument("--inference-sizes", nargs="+", type=_positive, default=[6, 20, 50])
+    p.add_argument(
+        "--controllers",
+        nargs="+",
+        default=["guidance", "orca", "ppo"],
+        choices=["guidance", "orca", "ppo"],
+    )
+    p.add_argument("--model", default="quad", choices=["quad", "nano"], help="airframe")
+    p.add_argument(
+        "--blocks",
+        type=_positive,
+        default=7,
+        help="alternating environment/physics blocks (median reported)",
+    )
+    p.add_argument("--block-steps", type=_positive, default=40, help="control steps per block")
+    p.add_argument("--resets", type=_positive, default=30)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--policy", default=None, help="PPO policy file to time (default: the shipped one)"
+    )
+    p.add_argument("--cpu", type=int, default=None, help="pin the run to this CPU core")
+    p.add_argument("--no-progress", action="store_true")
+    p.set_defaults(func=_bench_controller)
+
+
+def _train_controller(args: argparse.Namespace) -> int:
+    import logging
+
+    from policies.train import TrainConfig, command_line, parse_fleets, train
+
+    logging.basicConfig(
+        level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s"
+    )
+    try:
+        parse_fleets(args.fleets)
+    except ValueError as exc:
+        print(f"swarmlink train controller: error: {exc}", file=sys.stderr)
+        return 2
+    if args.steps < 1 or (args.time_limit_min is not None and not args.time_limit_min > 0):
+        print(
+            "swarmlink train controller: error: --steps and --time-limit-min must be positive",
+            file=sys.stderr,
+        )
+        return 2
+    cfg = TrainConfig(
+        total_steps=args.steps,
+        seed=args.seed,
+        fleets=args.fleets,
+        neighbours=args.neighbours,
+        autopilot_hz=args.autopilot_hz,
+        time_limit_min=args.time_limit_min,
+        threads=args.threads,
+        checkpoint_every=args.checkpoint_every,
+        eval_every=args.eval_every,
+    )
+    run_dir = Path(args.resume) if args.resume else Path(args.out)
+    try:
+        meta = train(cfg, run_dir, resume=bool(args.resume), command=command_line(), ship=args.ship)
+    except FileNotFoundError as exc:
+        print(f"swarmlink train controller: error: {exc}", file=sys.stderr)
+        return 2
+    final = meta["evaluation"]["ppo"]["all"]
+    print(
+        f"trained {meta['steps']} steps in {meta['wall_time_s']:.0f} s; policy in "
+        f"{run_dir / 'policy'}; eval completion {final['completion']:.2f}, near-misses "
+        f"{final['near_misses']:.1f}, collisions {int(final['collisions'])}"
+    )
+    return 0
+
+
+def add_train_subcommands(kinds: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    """Register ``controller`` under the program's ``train`` group."""
+    import time
+
+    p = kinds.add_parser(
+        "controller",
+        help="train the PPO swarm controller (stable-baselines3)",
+        description="Train the shared-weights PPO controller on the in-process simulation "
+        "(the SITL's physics and autopilot) over a mix of fleets. Checkpoints, TensorBoard "
+        "logs and task-metric evaluations go to the run directory; --resume continues a "
+        "stopped run; --ship installs the result as the server's default policy.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    p.add_argument(
+        "--steps",
+        type=int,
+        default=3_000_000,
+        help="vehicle-steps to train for (one per vehicle per 0.1 s tick)",
+    )
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--fleets",
+        default="quad:2,quad:4,quad:6,quad:10,nano:4,nano:8",
+        help="simulated fleets, AIRFRAME:VEHICLES comma-separated",
+    )
+    p.add_argument("--neighbours", type=int, default=6, help="K nearest neighbours observed")
+    p.add_argument(
+        "--autopilot-hz",
+        type=float,
+        default=120.0,
+        help="onboard controller rate while training (evaluation flies 240 Hz)",
+    )
+    p.add_argument(
+        "--time-limit-min",
+        type=float,
+        default=None,
+        help="wall-clock budget; training stops there and exports what it has",
+    )
+    p.add_argument("--threads", type=int, default=2, help="torch threads")
+    p.add_argument("--checkpoint-every", type=int, default=100_000)
+    p.add_argument("--eval-every", type=int, default=200_000)
+    p.add_argument(
+        "--out", default=f"data/train/ppo-{time.strftime('%Y%m%d-%H%M%S')}", help="run directory"
+    )
+    p.add_argument(
+        "--resume",
+        metavar="RUN_DIR",
+        default=None,
+        help="continue the run in RUN_DIR from its latest checkpoint",
+    )
+    p.add_argument(
+        "--ship",
+        action="store_true",
+        help="copy the trained policy to policies/trained/ (the server's default)",
+    )
+    p.set_defaults(func=_train_controller)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Stand-alone entry: ``python -m policies.cli train controller ...``."""
+    parser = argparse.ArgumentParser(prog="python -m policies.cli")
+    groups = parser.add_subparsers(dest="command", required=True)
+    train = groups.add_parser("train", help="training")
+    add_train_subcommands(train.add_subparsers(dest="train_kind", required=True))
+    bench = groups.add_parser("bench", help="benchmarks")
+    add_bench_subcommands(bench.add_subparsers(dest="bench_kind", required=True))
+    args = parser.parse_args(argv)
+    return int(args.func(args))
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
