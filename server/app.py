@@ -1,6 +1,7 @@
 """``create_app(settings)``: the FastAPI app.
 
 Its lifespan owns the MAVLink link, the store and the executor; nothing is built at import.
+The web view (``server/static``) is served at ``/`` and uses only the public API.
 """
 
 from __future__ import annotations
@@ -9,11 +10,13 @@ import asyncio
 import logging
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager, suppress
+from pathlib import Path
 
 from fastapi import FastAPI
+from fastapi.staticfiles import StaticFiles
 
 from missions.allocators import allocator_names
-from server.api import missions, plans, vehicles
+from server.api import live, missions, plans, vehicles
 from server.control import make_controller
 from server.mavlink.commands import Commander
 from server.mavlink.link import MavlinkLink
@@ -24,6 +27,7 @@ from server.settings import Settings
 from server.storage import Store
 
 log = logging.getLogger(__name__)
+STATIC = Path(__file__).resolve().parent / "static"
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:
@@ -73,6 +77,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(missions.router, prefix="/api/v1")
     app.include_router(vehicles.router, prefix="/api/v1")
     app.include_router(plans.router, prefix="/api/v1")
+    app.include_router(live.router, prefix="/api/v1")
+    app.mount("/", StaticFiles(directory=STATIC, html=True), name="web")  # last: routes win
     return app
 
 

@@ -8,15 +8,22 @@ from fastapi import APIRouter
 
 from missions.allocators import allocator_names
 from server.api.deps import RegistryDep, SettingsDep
+from server.mavlink.vehicles import VehicleRegistry
+from server.settings import Settings
 
 router = APIRouter(tags=["vehicles"])
+
+
+def fleet(registry: VehicleRegistry, settings: Settings) -> list[dict[str, Any]]:
+    """Every vehicle ever heard, by system id, marked connected when heard lately."""
+    alive = {v.system_id for v in registry.alive(settings.vehicle_timeout_s)}
+    return [{**v.public(), "connected": k in alive} for k, v in sorted(registry.vehicles.items())]
 
 
 @router.get("/vehicles")
 async def list_vehicles(registry: RegistryDep, settings: SettingsDep) -> list[dict[str, Any]]:
     """Vehicles heard by heartbeat: id, mode, armed, position (ENU m), last seen."""
-    alive = {v.system_id for v in registry.alive(settings.vehicle_timeout_s)}
-    return [{**v.public(), "connected": k in alive} for k, v in sorted(registry.vehicles.items())]
+    return fleet(registry, settings)
 
 
 @router.get("/allocators")

@@ -1,0 +1,206 @@
+"""The web view in headless Chromium: a real server and SITL fleet, the mission flown via the page.
+
+Chromium is Debian's ``chromium`` with its ``chromedriver`` (``.ci/run`` installs both); the
+driver path is given explicitly so Selenium downloads nothing. Screenshots (start, mid-flight,
+end) and the frame-time figures go to ``$SWARMLINK_SCREENSHOTS`` (default: a pytest temp dir).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import tempfile
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import httpx
+import pytest
+
+import missions
+from tests.e2e.conftest import Stack
+
+CHROMIUM = "/usr/bin/chromium"
+CHROMEDRIVER = "/usr/bin/chromedriver"
+EXAMPLE = Path(missions.__file__).parent / "examples" / "waypoints_6x20.json"
+FLAGS = [
+    "--headless=new",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--window-size=1400,1000",
+]
+
+pytestmark = pytest.mark.slow
+
+
+def _require_browser() -> None:
+    missing = [p for p in (CHROMIUM, CHROMEDRIVER) if not Path(p).exists()]
+    if not missing:
+        return
+    message = f"{missing} not installed (apt-get install chromium chromium-driver)"
+    if os.environ.get("CI"):
+        pytest.fail(message)
+    pytest.skip(message)
+
+
+@pytest.fixture(scope="module")
+def shots(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    where = os.environ.get("SWARMLINK_SCREENSHOTS")
+    path = Path(where) if where else tmp_path_factory.mktemp("screenshots")
+    path.mkdir(parents=True, exist_ok=True)
+    return path
+
+
+@pytest.fixture(scope="module")
+def live_stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Stack]:
+    """One server and a 6-vehicle fleet at 10x for every test here (none changes the fleet)."""
+    s = Stack(tmp_path_factory.mktemp("web"), vehicles=6, speedup=10.0)
+    s.start()
+    try:
+        with httpx.Client(base_url=s.base, timeout=10) as client:
+            s.wait_ready(client)
+        yield s
+    finally:
+        s.stop()
+
+
+@pytest.fixture(scope="module")
+def browser() -> Iterator[Any]:
+    _require_browser()
+    from selenium import webdriver
+    from selenium.webdriver.chrome.service import Service
+
+    profile = tempfile.mkdtemp(prefix="swarmlink-chromium-")
+    options = webdriver.ChromeOptions()
+    options.binary_location = CHROMIUM
+    for flag in [*FLAGS, f"--user-data-dir={profile}"]:
+        options.add_argument(flag)
+    driver = webdriver.Chrome(service=Service(CHROMEDRIVER), options=options)
+    driver.set_script_timeout(30)
+    try:
+        yield driver
+    finally:
+        driver.quit()
+        shutil.rmtree(profile, ignore_errors=True)
+
+
+def wait(driver: Any, check: Callable[[Any], Any], timeout_s: float, what: str) -> Any:
+    """Poll ``check`` until it is truthy (bounded); the failure names what was awaited."""
+    from selenium.webdriver.support.ui import WebDriverWait
+
+    return WebDriverWait(driver, timeout_s, poll_frequency=0.2).until(
+        check, message=f"timed out after {timeout_s} s waiting for {what}"
+    )
+
+
+def text(driver: Any, element_id: str) -> str:
+    return str(driver.find_element("id", element_id).text)
+
+
+def open_page(driver: Any, stack: Stack, query: str = "") -> None:
+    driver.get(f"http://127.0.0.1:{stack.http_port}/{query}")
+    wait(driver, lambda d: d.execute_script("return window.swarmView?.ready"), 20, "page ready")
+
+
+def paste(driver: Any, mission: dict[str, Any]) -> None:
+    """What a paste does: the text lands in the box and an input event fires."""
+    driver.execute_script(
+        "const t = document.getElementById('mission-json'); t.value = arguments[0];"
+        "t.dispatchEvent(new Event('input'));",
+        json.dumps(mission, indent=2),
+    )
+
+
+def markers(driver: Any) -> dict[int, tuple[float, float]]:
+    return {m["id"]: (m["x"], m["y"]) for m in driver.execute_script("return swarmView.markers()")}
+
+
+def test_example_mission_flown_from_the_page(live_stack: Stack, browser: Any, shots: Path) -> None:
+    open_page(browser, live_stack)
+    wait(browser, lambda d: len(markers(d)) == 6, 20, "six vehicle markers")
+    rows = browser.find_elements("css selector", "#fleet tbody tr")
+    assert [r.get_attribute("data-id") for r in rows] == [str(k) for k in range(1, 7)]
+    assert text(browser, "link-state") == "live"
+    browser.save_screenshot(str(shots / "web-view-start.png"))
+
+    paste(browser, json.loads(EXAMPLE.read_text()))
+    wait(browser, lambda d: d.find_elements("css selector", "#allocator option"), 10, "allocators")
+    browser.find_element("id", "plan-btn").click()
+    wait(browser, lambda d: "makespan" in text(d, "plan-metrics"), 20, "plan metrics")
+    assert browser.execute_script("return swarmView.targets()") == 20
+    assert browser.execute_script("return swarmView.routes()") >= 1
+    browser.find_element("id", "fly-btn").click()
+    wait(browser, lambda d: text(d, "m-state") == "running", 20, "mission running on the page")
+
+    before = markers(browser)
+    wait(
+        browser,
+        lambda d: any(math.dist(before[k], p) > 2.0 for k, p in markers(d).items()),
+        60,
+        "a marker to move 2 m",
+    )
+    wait(
+        browser,
+        lambda d: d.execute_script("return swarmView.taskCounts().done") >= 8,
+        90,
+        "8 tasks done on the map",
+    )
+    browser.save_screenshot(str(shots / "web-view-mid.png"))
+    assert int(text(browser, "m-progress").split("/")[0]) >= 8
+
+    wait(browser, lambda d: text(d, "m-state") in ("completed", "failed"), 120, "mission end")
+    assert text(browser, "m-state") == "completed", live_stack.logs()
+    assert text(browser, "m-progress") == "20 / 20"
+    assert browser.execute_script("return swarmView.taskCounts()")["done"] == 20
+    wait(browser, lambda d: "completed" in text(d, "m-events"), 10, "completed event in the log")
+    browser.save_screenshot(str(shots / "web-view-end.png"))
+    errors = [e for e in browser.get_log("browser") if e["level"] == "SEVERE"]
+    assert not errors, errors
+
+
+def test_rejected_submission_shows_the_servers_error(live_stack: Stack, browser: Any) -> None:
+    open_page(browser, live_stack)
+    with httpx.Client(base_url=live_stack.base, timeout=10) as client:
+        stored = len(client.get("/missions").json())
+        mission = json.loads(EXAMPLE.read_text())
+        mission["vehicles"][2]["cruise_speed_mps"] = -1
+        paste(browser, mission)
+        browser.find_element("id", "plan-btn").click()
+        wait(browser, lambda d: text(d, "submit-error"), 10, "the plan error")
+        error = text(browser, "submit-error")
+        assert "vehicles › 2 › cruise_speed_mps" in error and "greater than 0" in error
+        assert browser.find_element("id", "fly-btn").get_attribute("disabled")
+
+        mission = json.loads(EXAMPLE.read_text())  # plannable, but outside the flight area
+        mission["waypoints"][0] = [5000.0, 0.0, 10.0]
+        paste(browser, mission)
+        browser.find_element("id", "plan-btn").click()
+        wait(browser, lambda d: d.find_element("id", "fly-btn").is_enabled(), 20, "a plan")
+        browser.find_element("id", "fly-btn").click()
+        wait(browser, lambda d: text(d, "submit-error"), 10, "the flight area error")
+        assert "targets › 0 › position" in text(browser, "submit-error")
+        assert "outside" in text(browser, "submit-error")
+        assert len(client.get("/missions").json()) == stored
+
+
+def test_map_frame_time_at_50_vehicles_500_waypoints(
+    live_stack: Stack, browser: Any, shots: Path
+) -> None:
+    """Every frame moves all 50 vehicles, rebuilds the scene and redraws the whole map."""
+    open_page(browser, live_stack, "?synthetic=50x500")
+    wait(browser, lambda d: len(markers(d)) == 50, 10, "50 markers")
+    assert browser.execute_script("return swarmView.targets()") == 500
+    result = browser.execute_async_script(
+        "swarmView.measureFrames(300).then(arguments[arguments.length - 1])"
+    )
+    (shots / "frame-time-50x500.json").write_text(json.dumps(result, indent=2))
+    print("frame time at 50 vehicles, 500 waypoints:", json.dumps(result))
+    assert result["frames"] == 300
+    assert result["work_ms"]["p95"] < 1000 / 60, result
