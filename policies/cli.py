@@ -206,6 +206,87 @@ def add_train_subcommands(kinds: argparse._SubParsersAction) -> None:  # type: i
     p.set_defaults(func=_train_controller)
 
 
+def _eval_controller(args: argparse.Namespace) -> int:
+    from policies.evaluate import EvalConfig, run_evaluation
+
+    near = {"quad": args.near_miss_quad, "nano": args.near_miss_nano}
+    cfg = EvalConfig(
+        scenarios=tuple(args.scenarios),
+        controllers=tuple(args.controllers),
+        seeds=args.seeds,
+        waypoints=tuple(args.waypoints),
+        speed_nano_mps=args.speed_nano,
+        speed_quad_mps=args.speed_quad,
+        near_miss_m=near,
+        max_time_s=args.max_time,
+        policy=args.policy,
+        plot_scenario=args.plot_scenario,
+    )
+    out = Path(args.out)
+    try:
+        run_evaluation(
+            out, cfg, progress=not args.no_progress, command=_command_line("eval", "controller")
+        )
+    except ValueError as exc:  # bad request or policy file (PolicyFileError)
+        print(f"swarmlink eval controller: error: {exc}", file=sys.stderr)
+        return 2
+    print((out / "controller_eval.md").read_text(), end="")
+    return 0
+
+
+def add_eval_subcommands(kinds: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    """Register ``controller`` under the program's ``eval`` group."""
+    p = kinds.add_parser(
+        "controller",
+        help="the thesis's protocol, antipodal swaps and the dense pool, per controller",
+        description="Fly the thesis's waypoint pools (6 nano quads; small and large bound; "
+        "distance and sequential assignment), antipodal swaps (6, 12, 20 quads) and the dense "
+        "pool with each controller; write a markdown table with the thesis's figures beside "
+        "ours, JSON with every run, and plots. The defaults are a subset that runs in minutes; "
+        "the full protocol is --seeds 10 --waypoints 20 60 100 200 500.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    p.add_argument("--out", default="benchmarks/controller", help="where the report goes")
+    p.add_argument(
+        "--scenarios",
+        nargs="+",
+        default=["thesis", "swap", "dense"],
+        help="families (thesis, swap, dense) and/or names such as small-20-distance, swap-12",
+    )
+    p.add_argument(
+        "--controllers",
+        nargs="+",
+        default=["guidance", "orca", "ppo"],
+        choices=["guidance", "orca", "ppo"],
+    )
+    p.add_argument("--seeds", type=_positive, default=2, help="seeds 0..N-1 per row")
+    p.add_argument(
+        "--waypoints",
+        nargs="+",
+        type=_positive,
+        default=[20, 60],
+        help="pool sizes of the thesis family",
+    )
+    p.add_argument("--speed-nano", type=float, default=2.0, help="nano speed limit [m/s]")
+    p.add_argument("--speed-quad", type=float, default=5.0, help="quad speed limit [m/s]")
+    p.add_argument("--near-miss-quad", type=float, default=1.5, help="[m, centre to centre]")
+    p.add_argument("--near-miss-nano", type=float, default=0.3, help="[m, centre to centre]")
+    p.add_argument(
+        "--max-time",
+        type=float,
+        default=None,
+        help="cap of every flight [s] (default 60 s + 4 s per waypoint)",
+    )
+    p.add_argument("--policy", default=None, help="PPO policy file (default: the shipped one)")
+    p.add_argument(
+        "--plot-scenario",
+        default=None,
+        help="scenario whose seed-0 flights are plotted (default: the first swap)",
+    )
+    p.add_argument("--no-progress", action="store_true")
+    p.set_defaults(func=_eval_controller)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Stand-alone entry: ``python -m policies.cli train controller ...``."""
     parser = argparse.ArgumentParser(prog="python -m policies.cli")
