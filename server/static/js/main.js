@@ -50,6 +50,7 @@ function renderPanels() {
 }
 
 function onLive(payload) {
+  setLink("live");
   state.vehicles = payload.vehicles;
   state.mission = payload.mission;
   state.controller = payload.controller;
@@ -86,7 +87,6 @@ async function streamLoop() {
     streamAbort = new AbortController();
     const which = selected ? `&mission_id=${selected}` : "";
     try {
-      setLink("live");
       await follow(`${API}/live?hz=${STREAM_HZ}${which}`, onLive, streamAbort.signal);
     } catch (err) {
       if (err.name === "AbortError") continue; // switched mission: reconnect at once
@@ -120,6 +120,10 @@ function renderActions() {
   }));
 }
 
+/**
+ * Draw on animation frames when something changed. Returns measureFrames(n): the next n
+ * drawn frames' work (update + draw), draw alone and interval between frames [ms].
+ */
 function frameLoop(step) {
   let frame = 0;
   let last = null;
@@ -127,21 +131,25 @@ function frameLoop(step) {
   const loop = (now) => {
     const t0 = performance.now();
     if (step) step(frame);
+    const t1 = performance.now();
     const drew = dirty;
     if (dirty) { dirty = false; map.draw(); }
-    const work = performance.now() - t0;
+    const t2 = performance.now();
     frame += 1;
-    if (recorder && drew) recorder(work, last === null ? null : now - last);
+    if (recorder && drew) recorder(t2 - t0, t2 - t1, last === null ? null : now - last);
     last = now;
     requestAnimationFrame(loop);
   };
   requestAnimationFrame(loop);
   return (n) => new Promise((resolve) => {
-    const work = [], interval = [];
-    recorder = (w, i) => {
+    const work = [], draw = [], interval = [];
+    recorder = (w, d, i) => {
       work.push(w);
+      draw.push(d);
       if (i !== null) interval.push(i);
-      if (work.length >= n) { recorder = null; resolve({ frames: n, work_ms: stats(work), interval_ms: stats(interval) }); }
+      if (work.length < n) return;
+      recorder = null;
+      resolve({ frames: n, work_ms: stats(work), draw_ms: stats(draw), interval_ms: stats(interval) });
     };
   });
 }
