@@ -18,7 +18,7 @@ steps), at the length cap, on a crash or on a collision.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import gymnasium as gym
@@ -44,6 +44,8 @@ class LayoutConfig:
     crossing_share: float = 0.35
     dense_share: float = 0.15
     crossing_spacing_m: float = 3.0
+    origin_offset_m: tuple[float, float] = (60.0, 8.0)
+    """Each layout is shifted by up to (horizontal, up) metres, so position says nothing."""
 
 
 LAYOUTS = {
@@ -70,7 +72,16 @@ class EnvConfig:
 
 def draw_layout(n: int, model: str, layout: LayoutConfig, rng: np.random.Generator,
                 near_miss_m: float) -> Scenario:
-    """A random training layout for ``n`` vehicles of airframe ``model``."""
+    """A random training layout for ``n`` vehicles of airframe ``model``, shifted at random."""
+    scenario = _draw_local_layout(n, layout, rng, near_miss_m)
+    h, up = layout.origin_offset_m
+    offset = np.array([rng.uniform(-h, h), rng.uniform(-h, h), rng.uniform(0.0, up)])
+    return replace(scenario, starts=scenario.starts + offset,
+                   waypoints=scenario.waypoints + offset)
+
+
+def _draw_local_layout(n: int, layout: LayoutConfig, rng: np.random.Generator,
+                       near_miss_m: float) -> Scenario:
     speed = float(rng.uniform(*layout.speed_range_mps))
     seed = int(rng.integers(2**31))
     u = rng.uniform()

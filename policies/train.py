@@ -1,0 +1,321 @@
+"""Training of the PPO swarm controller with stable-baselines3.
+
+`train` builds one `VehicleVecEnv` over a mix of fleets (sizes and
+airframes), wraps it in VecNormalize (observations and rewards), and runs
+PPO with the issue's defaults. A run directory holds everything: the
+TensorBoard logs, ``train.log``, ``eval.jsonl`` (task metrics of the current
+policy against the guidance law on fixed scenarios), checkpoints every
+``checkpoint_every`` steps (``checkpoints/latest.zip`` + ``latest_vecnorm.pkl``
++ ``latest.json``), and at the end the exported policy (``policy/ppo_swarm``).
+A run stopped for any reason resumes from its latest checkpoint with
+``--resume RUN_DIR``. The wall-clock budget (``--time-limit-min``) is honoured
+by stopping at the next step and exporting what was learned so far.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import shlex
+import shutil
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from stable_baselines3 import PPO
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.vec_env import VecNormalize
+from tqdm import tqdm
+
+from policies.env import EnvConfig, SwarmEnv, VehicleVecEnv
+from policies.guidance import GuidanceController
+from policies.observation import ActionSpec, ObservationSpec
+from policies.pool import SMALL_BOUND
+from policies.ppo import DEFAULT_POLICY, NET_ARCH, ActorPolicy, PPOController, actor_network
+from policies.runner import EpisodeResult, run_episode, summarise
+from policies.scenarios import Scenario, antipodal_scenario, pool_scenario, scaled_bounds
+from policies.sim import SimConfig
+
+log = logging.getLogger(__name__)
+
+DEFAULT_FLEETS = "quad:2,quad:4,quad:6,quad:10,nano:4,nano:8"
+
+
+@dataclass
+class TrainConfig:
+    """Every knob of a training run (the issue's PPO defaults)."""
+
+    total_steps: int = 3_000_000
+    """Vehicle-steps (one per vehicle per control tick) to train for."""
+    seed: int = 0
+    fleets: str = DEFAULT_FLEETS
+    """Comma-separated AIRFRAME:VEHICLES, one simulated fleet each."""
+    neighbours: int = 6
+    autopilot_hz: float = 120.0
+    episode_len_sec: float = 40.0
+    learning_rate: float = 3e-4
+    gamma: float = 0.99
+    gae_lambda: float = 0.95
+    clip_range: float = 0.10
+    n_steps: int = 512
+    batch_size: int = 128
+    n_epochs: int = 5
+    ent_coef: float = 0.0
+    vf_coef: float = 0.5
+    max_grad_norm: float = 0.5
+    log_std_init: float = -0.8
+    checkpoint_every: int = 100_000
+    eval_every: int = 200_000
+    time_limit_min: float | None = None
+    threads: int = 1
+    """torch threads: one, since more threads thrash on a shared 2-core machine."""
+    net_arch: list[int] = field(default_factory=lambda: list(NET_ARCH))
+
+
+def parse_fleets(text: str) -> list[tuple[str, int]]:
+    """``"quad:6,nano:4"`` -> [("quad", 6), ("nano", 4)]; raises ValueError naming the bad part."""
+    out = []
+    for part in text.split(","):
+        model, sep, count = part.strip().partition(":")
+        if not sep or model not in ("quad", "nano") or not count.isdigit() or int(count) < 1:
+            raise ValueError(f"bad fleet {part!r}: expected AIRFRAME:VEHICLES with AIRFRAME "
+                             "quad or nano and VEHICLES >= 1")
+        out.append((model, int(count)))
+    return out
+
+
+def make_vec_env(cfg: TrainConfig) -> VehicleVecEnv:
+    envs = []
+    for k, (model, n) in enumerate(parse_fleets(cfg.fleets)):
+        env_cfg = EnvConfig(
+            n_vehicles=n, sim=SimConfig(model=model, autopilot_hz=cfg.autopilot_hz),
+            observation=ObservationSpec(neighbours=cfg.neighbours),
+            episode_len_sec=cfg.episode_len_sec,
+        )
+        envs.append(SwarmEnv(env_cfg, seed=cfg.seed * 1000 + k))
+    return VehicleVecEnv(envs)
+
+
+def eval_scenarios() -> list[tuple[str, Scenario]]:
+    """Fixed checks during training: crossing traffic and pools, both airframes."""
+    return [
+        ("quad", antipodal_scenario(6, max_speed_mps=5.0, seed=1)),
+        ("quad", pool_scenario(6, 20, scaled_bounds(SMALL_BOUND, 3.0), seed=11,
+                               max_speed_mps=4.0, spacing_m=3.0)),
+        ("nano", antipodal_scenario(6, radius_m=2.5, spacing_m=0.8, max_speed_mps=1.5,
+                                    seed=2)),
+        ("nano", pool_scenario(6, 20, SMALL_BOUND, seed=12, max_speed_mps=2.0,
+                               spacing_m=0.8)),
+    ]
+
+
+def evaluate_policy(policy: ActorPolicy | None, autopilot_hz: float = 240.0,
+                    seed: int = 0) -> dict[str, dict[str, float]]:
+    """Task metrics on `eval_scenarios` for ``policy`` (or the guidance law when None).
+
+    Flown at the SITL's own autopilot rate (240 Hz), whatever the training rate.
+    """
+    results: list[EpisodeResult] = []
+    for model, scenario in eval_scenarios():
+        sim = SimConfig(model=model, autopilot_hz=autopilot_hz)
+        controller = (GuidanceController() if policy is None
+                      else PPOController(policy, near_miss_m=sim.near_miss_distance_m))
+        results.append(run_episode(controller, scenario, sim, max_time_s=90.0, seed=seed))
+    out = {f"{m}/{r.scenario}": summarise([r]) for (m, _), r in
+           zip(eval_scenarios(), results, strict=True)}
+    out["all"] = summarise(results)
+    return out
+
+
+def export_policy(model: PPO, vecnorm: VecNormalize, cfg: TrainConfig) -> ActorPolicy:
+    """The deterministic actor of ``model`` with the normalisation statistics of ``vecnorm``."""
+    spec = ObservationSpec(neighbours=cfg.neighbours)
+    net = actor_network(spec.size, tuple(cfg.net_arch))
+    linears = [m for m in model.policy.mlp_extractor.policy_net if isinstance(m, torch.nn.Linear)]
+    mine = [m for m in net if isinstance(m, torch.nn.Linear)]
+    for dst, src in zip(mine, [*linears, model.policy.action_net], strict=True):
+        dst.load_state_dict(src.state_dict())
+    rms = vecnorm.obs_rms
+    return ActorPolicy(net, spec, ActionSpec(), np.asarray(rms.mean), np.asarray(rms.var),
+                       vecnorm.clip_obs, vecnorm.epsilon)
+
+
+class TrainingMonitor(BaseCallback):
+    """Progress bar, episode task metrics, checkpoints, periodic evaluation, wall budget."""
+
+    def __init__(self, run_dir: Path, cfg: TrainConfig, start_steps: int) -> None:
+        super().__init__()
+        self.run_dir, self.cfg = run_dir, cfg
+        self.started = time.monotonic()
+        self.deadline = (None if cfg.time_limit_min is None
+                         else self.started + 60.0 * cfg.time_limit_min)
+        self.next_checkpoint = start_steps + cfg.checkpoint_every
+        self.next_eval = start_steps + cfg.eval_every
+        self.bar = tqdm(total=cfg.total_steps, initial=start_steps, unit="step",
+                        desc="ppo", file=sys.stderr, mininterval=5.0, smoothing=0.05)
+        self.fleet_episodes: list[dict[str, Any]] = []
+        self.stopped_by_budget = False
+
+    def _on_step(self) -> bool:
+        steps = self.num_timesteps
+        self.bar.update(steps - self.bar.n)
+        for info in self.locals.get("infos", []):
+            if "fleet_episode" in info:
+                self.fleet_episodes.append(info["fleet_episode"])
+        if steps >= self.next_checkpoint:
+            self.next_checkpoint += self.cfg.checkpoint_every
+            save_checkpoint(self.model, self.run_dir, steps)
+        if steps >= self.next_eval:
+            self.next_eval += self.cfg.eval_every
+            self.evaluate(steps)
+        if self.deadline is not None and time.monotonic() > self.deadline:
+            log.info("wall-clock budget of %.1f min reached at %d steps",
+                     self.cfg.time_limit_min, steps)
+            self.stopped_by_budget = True
+            return False
+        return True
+
+    def _on_rollout_end(self) -> None:
+        eps, self.fleet_episodes = self.fleet_episodes, []
+        if not eps:
+            return
+        done = np.mean([e["exhausted"] for e in eps])
+        coll = np.mean([e["collided"] for e in eps])
+        near = np.mean([e["near_misses"] for e in eps])
+        self.logger.record("task/pool_done_share", float(done))
+        self.logger.record("task/collision_share", float(coll))
+        self.logger.record("task/near_misses_per_episode", float(near))
+        log.info("steps %d: %d fleet episodes, pool done %.0f%%, collisions %.0f%%, "
+                 "near-misses %.2f per episode", self.num_timesteps, len(eps), 100 * done,
+                 100 * coll, near)
+
+    def evaluate(self, steps: int) -> dict[str, Any]:
+        assert isinstance(self.model, PPO)
+        vecnorm = self.model.get_env()
+        assert isinstance(vecnorm, VecNormalize)
+        figures = evaluate_policy(export_policy(self.model, vecnorm, self.cfg))
+        total = figures["all"]
+        for key in ("completion", "near_misses", "collisions", "mission_time_s"):
+            self.logger.record(f"eval/{key}", total[key])
+        record = {"steps": steps, "wall_s": time.monotonic() - self.started, **figures}
+        with (self.run_dir / "eval.jsonl").open("a") as f:
+            f.write(json.dumps(record) + "\n")
+        log.info("eval at %d steps: completion %.2f, near-misses %.1f, collisions %d, "
+                 "time %.1f s", steps, total["completion"], total["near_misses"],
+                 int(total["collisions"]), total["mission_time_s"])
+        return record
+
+    def _on_training_end(self) -> None:
+        self.bar.close()
+
+
+def save_checkpoint(model: PPO, run_dir: Path, steps: int) -> None:
+    """Write ``checkpoints/latest.*`` atomically enough: files first, the pointer last."""
+    ck = run_dir / "checkpoints"
+    ck.mkdir(parents=True, exist_ok=True)
+    model.save(ck / "latest_tmp.zip")
+    vecnorm = model.get_env()
+    assert isinstance(vecnorm, VecNormalize)
+    vecnorm.save(str(ck / "latest_vecnorm_tmp.pkl"))
+    (ck / "latest_tmp.zip").replace(ck / "latest.zip")
+    (ck / "latest_vecnorm_tmp.pkl").replace(ck / "latest_vecnorm.pkl")
+    (ck / "latest.json").write_text(json.dumps({"steps": steps, "time": time.time()}))
+    log.info("checkpoint at %d steps in %s", steps, ck)
+
+
+def train(cfg: TrainConfig, run_dir: Path, resume: bool = False,
+          command: str | None = None, ship: bool = False) -> dict[str, Any]:
+    """Train (or resume) in ``run_dir``; returns the exported policy's metadata."""
+    run_dir.mkdir(parents=True, exist_ok=True)
+    _log_to(run_dir / "train.log")
+    torch.set_num_threads(cfg.threads)
+    cfg_file = run_dir / "config.json"
+    if resume:
+        if not cfg_file.is_file():
+            raise FileNotFoundError(f"{run_dir} has no config.json to resume from")
+        saved = json.loads(cfg_file.read_text())
+        saved.update({"total_steps": cfg.total_steps, "time_limit_min": cfg.time_limit_min})
+        cfg = TrainConfig(**saved)
+    else:
+        cfg_file.write_text(json.dumps(asdict(cfg), indent=1))
+    command = command or "swarmlink train controller"
+    venv = make_vec_env(cfg)
+    ck = run_dir / "checkpoints"
+    start_steps = 0
+    if resume and (ck / "latest.zip").is_file():
+        env = VecNormalize.load(str(ck / "latest_vecnorm.pkl"), venv)
+        model = PPO.load(ck / "latest.zip", env=env, device="cpu")
+        start_steps = model.num_timesteps
+        log.info("resumed %s at %d steps", run_dir, start_steps)
+    else:
+        env = VecNormalize(venv, norm_obs=True, norm_reward=True, clip_obs=10.0,
+                           gamma=cfg.gamma)
+        model = PPO(
+            "MlpPolicy", env, learning_rate=cfg.learning_rate, n_steps=cfg.n_steps,
+            batch_size=cfg.batch_size, n_epochs=cfg.n_epochs, gamma=cfg.gamma,
+            gae_lambda=cfg.gae_lambda, clip_range=cfg.clip_range, ent_coef=cfg.ent_coef,
+            vf_coef=cfg.vf_coef, max_grad_norm=cfg.max_grad_norm, seed=cfg.seed,
+            device="cpu", tensorboard_log=str(run_dir / "tb"),
+            policy_kwargs={"net_arch": {"pi": list(cfg.net_arch), "vf": list(cfg.net_arch)},
+                           "activation_fn": torch.nn.ReLU, "log_std_init": cfg.log_std_init},
+        )
+    log.info("training %s: %d vehicle slots over fleets %s, %d -> %d steps", run_dir,
+             venv.num_envs, cfg.fleets, start_steps, cfg.total_steps)
+    monitor = TrainingMonitor(run_dir, cfg, start_steps)
+    started = time.monotonic()
+    baseline = evaluate_policy(None)
+    remaining = max(0, cfg.total_steps - start_steps)
+    if remaining:
+        model.learn(total_timesteps=remaining, callback=monitor, reset_num_timesteps=False,
+                    tb_log_name="ppo")
+    wall = time.monotonic() - started
+    save_checkpoint(model, run_dir, model.num_timesteps)
+    final = monitor.evaluate(model.num_timesteps)
+    policy = export_policy(model, env, cfg)
+    previous_wall = _previous_wall(run_dir)
+    meta = {
+        "command": command,
+        "steps": int(model.num_timesteps),
+        "seed": cfg.seed,
+        "config": asdict(cfg),
+        "wall_time_s": round(previous_wall + wall, 1),
+        "stopped_by_budget": monitor.stopped_by_budget,
+        "evaluation": {"ppo": final, "guidance": baseline,
+                       "note": "fixed scenarios of policies.train.eval_scenarios, "
+                               "flown at the SITL's 240 Hz autopilot rate"},
+        "torch": torch.__version__,
+    }
+    (run_dir / "wall.json").write_text(json.dumps({"wall_time_s": meta["wall_time_s"]}))
+    policy.save(run_dir / "policy" / "ppo_swarm", meta)
+    if ship:
+        for suffix in (".pt", ".json"):
+            shutil.copy(run_dir / "policy" / f"ppo_swarm{suffix}",
+                        DEFAULT_POLICY.with_suffix(suffix))
+        log.info("shipped the policy to %s.{pt,json}", DEFAULT_POLICY)
+    env.close()
+    return meta
+
+
+def _previous_wall(run_dir: Path) -> float:
+    f = run_dir / "wall.json"
+    return float(json.loads(f.read_text())["wall_time_s"]) if f.is_file() else 0.0
+
+
+def _log_to(path: Path) -> None:
+    handler = logging.FileHandler(path)
+    handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
+    root = logging.getLogger()
+    root.addHandler(handler)
+    if root.level > logging.INFO or root.level == logging.NOTSET:
+        root.setLevel(logging.INFO)
+
+
+def command_line(argv: list[str] | None = None) -> str:
+    """The exact command that started this process, for the policy's metadata."""
+    argv = sys.argv if argv is None else argv
+    return "swarmlink " + shlex.join(argv[1:]) if argv[1:3] == ["train", "controller"] else \
+        shlex.join(argv)
