@@ -45,7 +45,7 @@ function refresh() {
 function renderPanels() {
   renderFleet(state.vehicles, state.mission, state.roles);
   renderMission(state.mission, state.controller, scene?.closest);
-  renderLegend(state.roles);
+  renderLegend(state.roles, state.vehicles);
   renderActions();
 }
 

@@ -102,10 +102,10 @@ function swatch(color, label, square) {
   return [sw, document.createTextNode(label)];
 }
 
-export function renderLegend(roles) {
+export function renderLegend(roles, vehicles) {
   const tasks = document.createElement("div");
   tasks.append("tasks:", ...Object.entries(TASK_COLORS).flatMap(([k, c]) => swatch(c, k)));
-  const seen = [...new Set(Object.values(roles).map((r) => r || "generic"))];
+  const seen = [...new Set(vehicles.map((v) => roles[v.id] || "generic"))];
   const roleRow = document.createElement("div");
   roleRow.append("roles:", ...seen.flatMap((r) => swatch(roleColor(r), r, true)));
   $("legend").replaceChildren(tasks, roleRow);

@@ -48,6 +48,11 @@ function renderMetrics(plan) {
     tr.insertCell().textContent = k.replaceAll("_", " ");
     tr.insertCell().textContent = typeof v === "number" ? String(Math.round(v * 1000) / 1000) : String(v);
   }
+  for (const [task, why] of Object.entries(plan.undone || {})) {
+    const tr = body.insertRow();
+    tr.insertCell().textContent = `not done: ${task}`;
+    tr.insertCell().textContent = why;
+  }
   const title = document.createElement("h3");
   title.textContent = "Plan preview (dashed on the map)";
   box.replaceChildren(title, table);
