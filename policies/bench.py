@@ -333,7 +333,7 @@ def render_markdown(result: dict[str, Any]) -> str:
         rows.append(
             [
                 str(n),
-                f"{f['env_steps_per_s']:.0f}",
+                f"{f['env_steps_per_s']:.0f} ({n * f['env_steps_per_s']:.0f})",
                 f"{f['env_sim_s_per_wall_s']:.1f}",
                 f"{f['physics_sim_s_per_wall_s']:.1f}",
                 f"{100 * f['env_over_physics']:.0f}%",
@@ -343,9 +343,9 @@ def render_markdown(result: dict[str, Any]) -> str:
             ]
         )
     lines += _table(
-        ["vehicles", "env steps/s", "env sim s / wall s", "physics sim s / wall s",
-         "env / physics", "reset ms (median / p95)", "gym-pybullet-drones sim s / wall s",
-         "gym-pybullet-drones reset ms"],
+        ["vehicles", "env steps/s (vehicle-steps/s)", "env sim s / wall s",
+         "physics sim s / wall s", "env / physics", "reset ms (median / p95)",
+         "gym-pybullet-drones sim s / wall s", "gym-pybullet-drones reset ms"],
         rows,
     )  # fmt: skip
     t = result["targets"]

@@ -6,7 +6,10 @@ Scenario families:
   ((-5, -5, 0.5), (5, 5, 5)) and large bound ((-20, -20, 0.5), (20, 20, 10)),
   20/60/100/200/500 waypoints, ``distance`` and ``sequential`` assignment;
 * ``swap``: antipodal swaps of N = 6, 12 and 20 quads (every path crosses the centre);
-* ``dense``: 6 nano quads and 60 waypoints in the small bound.
+* ``dense``: 6 quads (the server's 1.5 kg airframe) and 60 waypoints in the
+  small bound, starting 2.5 near-miss distances apart. With nano quads it
+  would be the thesis's own small-bound 60-waypoint pool; with the quad the
+  same volume is crowded, which is what this row is for.
 
 Every (scenario, controller, seed) is one flight through `policies.runner.run_episode`
 (the training loop's own simulation: late, noisy telemetry, wind, mass
@@ -27,7 +30,7 @@ from policies.base import Controller
 from policies.bench import CONTROLLERS, machine_state, make_controller
 from policies.pool import LARGE_BOUND, SMALL_BOUND
 from policies.runner import EpisodeResult, run_episode, summarise
-from policies.scenarios import Scenario, antipodal_scenario, dense_scenario, pool_scenario
+from policies.scenarios import Scenario, antipodal_scenario, pool_scenario
 from policies.sim import NEAR_MISS_M, SimConfig, SwarmSim
 
 THESIS_DISTANCE_MODE: dict[tuple[str, int], tuple[float, float]] = {
@@ -102,9 +105,11 @@ def protocol(cfg: EvalConfig) -> list[EvalScenario]:
             f"swap-{n}", "swap", "quad", _swap_builder(n, cfg.speed_quad_mps), "", n,
             "distance", cap or 60.0,
         ))  # fmt: skip
+    spacing = 2.5 * cfg.near_miss_m["quad"]
     every.append(EvalScenario(
-        "dense", "dense", "nano", lambda s: dense_scenario(s, cfg.speed_nano_mps), "small", 60,
-        "distance", cap or 60.0 + 4.0 * 60,
+        "dense", "dense", "quad",
+        lambda s: pool_scenario(6, 60, SMALL_BOUND, "distance", s, cfg.speed_quad_mps, spacing),
+        "small", 60, "distance", cap or 60.0 + 4.0 * 60,
     ))  # fmt: skip
     known = {s.name for s in every}
     for item in cfg.scenarios:

@@ -9,8 +9,9 @@ program with the 3-D fallback that minimises the largest violation when the
 half-planes leave nothing (as in the RVO2 library).
 
 Quadrotors of a swarm fly at similar altitudes, so avoidance works in the
-horizontal plane: a neighbour counts only when its altitude difference is
-below `vertical_gap_m`, and the vertical velocity is the guidance law's.
+horizontal plane: a neighbour counts only when its altitude difference is,
+or at the current climb and sink rates will within the time horizon be,
+below `vertical_gap_m`; the vertical velocity is the guidance law's.
 Controlled vehicles share the avoidance (responsibility 1/2 each);
 uncontrolled airborne vehicles (obstacles) do not react, so their lines carry
 full responsibility and are kept hard when the program is infeasible.
@@ -55,8 +56,8 @@ class OrcaController:
             picks one that covers two vehicles closing at full speed within the horizon.
         max_neighbours: Nearest controlled neighbours considered per vehicle
             (obstacles in range always count).
-        vertical_gap_m: Altitude difference [m] below which a neighbour counts;
-            None means 2 radii plus `radius_m` of margin.
+        vertical_gap_m: Altitude difference [m] below which a neighbour counts
+            (now or, closing vertically, within the horizon); None: 3 radii.
         time_step_s: Control period [s]; already-overlapping pairs separate within it.
         symmetry_bias_rad: Rightward turn [rad] of a constrained preferred velocity.
         stall_turn_rad: Further turn [rad] in proportion to how far the vehicle's
@@ -148,8 +149,10 @@ class OrcaController:
             reach = 2.0 * top * self.time_horizon_s + combined
         d_xy = pos[None, :, :2] - pos[:n, None, :2]
         dist_sq = np.einsum("ijk,ijk->ij", d_xy, d_xy)
+        dz = pos[None, :, 2] - pos[:n, None, 2]
+        dvz = vel[None, :, 2] - vel[:n, None, 2]
         near = (dist_sq < reach * reach) & (
-            np.abs(pos[None, :, 2] - pos[:n, None, 2]) < self.vertical_gap_m
+            closest_vertical_gap(dz, dvz, self.time_horizon_s) < self.vertical_gap_m
         )
         near[np.arange(n), np.arange(n)] = False
         key = np.where(near, dist_sq, np.inf)
@@ -176,6 +179,17 @@ class OrcaController:
         ]
         hard = valid[:, : total - n].sum(axis=1).tolist()
         return lines, hard  # type: ignore[return-value]
+
+
+def closest_vertical_gap(dz: np.ndarray, dvz: np.ndarray, horizon_s: float) -> np.ndarray:
+    """Smallest |altitude difference| [m] within the horizon at the current vertical speeds.
+
+    A neighbour climbing or sinking toward the own altitude counts before it
+    gets there, while there is still time to step aside horizontally.
+    """
+    later = dz + dvz * horizon_s
+    crosses = np.sign(dz) != np.sign(later)
+    return np.where(crosses, 0.0, np.minimum(np.abs(dz), np.abs(later)))
 
 
 def orca_lines(

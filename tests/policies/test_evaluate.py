@@ -38,6 +38,7 @@ def test_protocol_covers_the_thesis_grid_swaps_and_dense_pool() -> None:
     (dense,) = [r for r in rows if r.family == "dense"]
     sc = dense.build(0)
     assert (sc.n_vehicles, len(sc.waypoints), sc.bounds) == (6, 60, SMALL_BOUND)
+    assert dense.airframe == "quad"
 
 
 def test_subsets_by_family_name_and_waypoints() -> None:

@@ -136,6 +136,17 @@ def test_neighbour_in_range_changes_the_velocity() -> None:
     assert np.array_equal(v[:, 2], guidance_velocity(obs)[:, 2])
 
 
+def test_neighbour_closing_vertically_counts_before_it_arrives() -> None:
+    """A neighbour 1.5 m above is ignored while it holds altitude, avoided while it sinks."""
+    ctrl = OrcaController(vertical_gap_m=0.6)
+    pos = np.array([[-3.0, 0.0, 3.0], [3.0, 0.0, 4.5]])
+    goals = np.array([[10.0, 0.0, 3.0], [-10.0, 0.0, 4.5]])
+    level = _obs(pos, np.array([[3.0, 0.0, 0.0], [-3.0, 0.0, 0.0]]), goals)
+    assert np.array_equal(ctrl.setpoints(level), guidance_velocity(level))
+    sinking = _obs(pos, np.array([[3.0, 0.0, 0.0], [-3.0, 0.0, -1.0]]), goals)
+    assert not np.allclose(ctrl.setpoints(sinking)[:, :2], guidance_velocity(sinking)[:, :2])
+
+
 def _obstacle_run() -> float:
     """A vehicle hovering on its waypoint while a non-reacting vehicle flies straight at it."""
     ctrl = OrcaController()
