@@ -1,8 +1,10 @@
 """The web view in headless Chromium: a real server and SITL fleet, the mission flown via the page.
 
 Chromium is Debian's ``chromium`` with its ``chromedriver`` (``.ci/run`` installs both); the
-driver path is given explicitly so Selenium downloads nothing. Screenshots (start, mid-flight,
-end) and the frame-time figures go to ``$SWARMLINK_SCREENSHOTS`` (default: a pytest temp dir).
+driver path is given explicitly so Selenium downloads nothing (``SWARMLINK_CHROMIUM`` and
+``SWARMLINK_CHROMEDRIVER`` name others). Without them the tests skip, and under CI they fail.
+Screenshots (start, mid-flight, end) and the frame-time figures go to
+``$SWARMLINK_SCREENSHOTS`` (default: a pytest temp dir).
 """
 
 from __future__ import annotations
@@ -27,8 +29,8 @@ import pytest
 import missions
 from tests.e2e.conftest import Stack, free_port
 
-CHROMIUM = "/usr/bin/chromium"
-CHROMEDRIVER = "/usr/bin/chromedriver"
+CHROMIUM = os.environ.get("SWARMLINK_CHROMIUM", "/usr/bin/chromium")
+CHROMEDRIVER = os.environ.get("SWARMLINK_CHROMEDRIVER", "/usr/bin/chromedriver")
 EXAMPLE = Path(missions.__file__).parent / "examples" / "waypoints_6x20.json"
 FLAGS = [
     "--headless=new",
@@ -153,7 +155,7 @@ def markers(driver: Any) -> dict[int, tuple[float, float]]:
 
 
 def test_map_frame_time_at_50_vehicles_500_waypoints(
-    page_server: int, browser: Any, shots: Path
+    browser: Any, page_server: int, shots: Path
 ) -> None:
     """Every frame moves all 50 vehicles, rebuilds the scene and redraws the whole map.
 
@@ -172,7 +174,7 @@ def test_map_frame_time_at_50_vehicles_500_waypoints(
     assert result["work_ms"]["median"] < 1000 / 60, result
 
 
-def test_example_mission_flown_from_the_page(live_stack: Stack, browser: Any, shots: Path) -> None:
+def test_example_mission_flown_from_the_page(browser: Any, live_stack: Stack, shots: Path) -> None:
     open_page(browser, live_stack.http_port)
     wait(browser, lambda d: len(markers(d)) == 6, 20, "six vehicle markers")
     rows = browser.find_elements("css selector", "#fleet tbody tr")
@@ -215,7 +217,7 @@ def test_example_mission_flown_from_the_page(live_stack: Stack, browser: Any, sh
     assert not errors, errors
 
 
-def test_rejected_submission_shows_the_servers_error(live_stack: Stack, browser: Any) -> None:
+def test_rejected_submission_shows_the_servers_error(browser: Any, live_stack: Stack) -> None:
     open_page(browser, live_stack.http_port)
     with httpx.Client(base_url=live_stack.base, timeout=10) as client:
         stored = len(client.get("/missions").json())
@@ -258,7 +260,7 @@ window.fetch = async (url, options = {}) => {
 """
 
 
-def test_token_asked_on_401_and_offered_actions_shown(live_stack: Stack, browser: Any) -> None:
+def test_token_asked_on_401_and_offered_actions_shown(browser: Any, live_stack: Stack) -> None:
     script = browser.execute_cdp_cmd("Page.addScriptToEvaluateOnNewDocument", {"source": GUARD})
     try:
         browser.get(f"http://127.0.0.1:{live_stack.http_port}/")
