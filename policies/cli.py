@@ -225,7 +225,11 @@ def _eval_controller(args: argparse.Namespace) -> int:
     out = Path(args.out)
     try:
         run_evaluation(
-            out, cfg, progress=not args.no_progress, command=_command_line("eval", "controller")
+            out,
+            cfg,
+            progress=not args.no_progress,
+            command=_command_line("eval", "controller"),
+            keep=args.keep,
         )
     except ValueError as exc:  # bad request or policy file (PolicyFileError)
         print(f"swarmlink eval controller: error: {exc}", file=sys.stderr)
@@ -282,6 +286,12 @@ def add_eval_subcommands(kinds: argparse._SubParsersAction) -> None:  # type: ig
         "--plot-scenario",
         default=None,
         help="scenario whose seed-0 flights are plotted (default: the first swap)",
+    )
+    p.add_argument(
+        "--keep",
+        action="store_true",
+        help="keep the runs already in OUT/controller_eval.json and fly only the "
+        "missing ones (e.g. add a controller)",
     )
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=_eval_controller)

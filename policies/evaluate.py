@@ -22,7 +22,7 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Callable, Iterable, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -147,47 +147,66 @@ def _check(cfg: EvalConfig) -> None:
 
 
 def run_evaluation(
-    out_dir: Path, cfg: EvalConfig, progress: bool = True, command: str = ""
+    out_dir: Path,
+    cfg: EvalConfig,
+    progress: bool = True,
+    command: str = "",
+    keep: bool = False,
 ) -> dict[str, Any]:
-    """Fly the protocol; write ``controller_eval.md``, ``.json`` and the plots into ``out_dir``."""
+    """Fly the protocol; write ``controller_eval.md``, ``.json`` and the plots into ``out_dir``.
+
+    With ``keep``, the runs already in ``out_dir/controller_eval.json`` (flown
+    with the same speeds, near-miss distances and time cap) stay, only the
+    missing (scenario, controller, seed) flights are flown, and the report
+    covers them all: a controller can be added to an earlier evaluation.
+    """
     from tqdm import tqdm
 
     _check(cfg)
+    previous = _previous(out_dir, cfg) if keep else None
     scenarios = protocol(cfg)
+    done = (
+        {(r["name"], r["controller"], r["seed"]) for r in previous["runs"]} if previous else set()
+    )
     plot_name = cfg.plot_scenario or next(
         (s.name for s in scenarios if s.family == "swap"), scenarios[0].name if scenarios else ""
     )
+    todo = [(sc, name, seed) for sc in scenarios for name in cfg.controllers
+            for seed in range(cfg.seeds) if (sc.name, name, seed) not in done]  # fmt: skip
+    airframes = {t[0].airframe for t in todo}
     controllers = {(c, a): make_controller(c, a, cfg.policy)
-                   for c in cfg.controllers for a in {s.airframe for s in scenarios}}  # fmt: skip
+                   for c in {t[1] for t in todo} for a in airframes}  # fmt: skip
     sims: dict[tuple[str, int], SwarmSim] = {}
-    runs: list[dict[str, Any]] = []
+    runs: list[dict[str, Any]] = list(previous["runs"]) if previous else []
     tracks: dict[str, Any] = {}
-    total = len(scenarios) * len(cfg.controllers) * cfg.seeds
+    if previous and previous["trajectories"]["scenario"] == plot_name:
+        tracks.update(previous["trajectories"]["by_controller"])
     try:
-        with tqdm(total=total, disable=not progress, desc="eval controller") as bar:
-            for sc in scenarios:
-                for name in cfg.controllers:
-                    for seed in range(cfg.seeds):
-                        record = sc.name == plot_name and seed == 0
-                        flight = _fly(sc, controllers[(name, sc.airframe)], seed, cfg, sims,
-                                      record)  # fmt: skip
-                        runs.append(_row(sc, seed, flight))
-                        if record:
-                            tracks[name] = flight.trajectories
-                        bar.set_postfix_str(f"{sc.name} {name}")
-                        bar.update(1)
+        with tqdm(total=len(todo), disable=not progress, desc="eval controller") as bar:
+            for sc, name, seed in todo:
+                bar.set_postfix_str(f"{sc.name} {name}")
+                record = sc.name == plot_name and seed == 0
+                flight = _fly(sc, controllers[(name, sc.airframe)], seed, cfg, sims, record)
+                runs.append(_row(sc, seed, flight))
+                if record:
+                    tracks[name] = flight.trajectories
+                bar.update(1)
     finally:
         for sim in sims.values():
             sim.close()
+    names = list(dict.fromkeys([*(r["name"] for r in runs), *(s.name for s in scenarios)]))
+    counts = tuple(sorted({*cfg.waypoints, *(r["n_waypoints"] for r in runs)}))
+    every = protocol(replace(cfg, scenarios=tuple(names), waypoints=counts))
+    ran = {r["controller"] for r in runs}
     result = {
-        "command": command,
-        "config": {k: v for k, v in asdict(cfg).items()},
+        "commands": [*(previous["commands"] if previous else []), command],
+        "config": asdict(cfg),
         "machine": machine_state(),
         "thesis_distance_mode": [
             {"bound": b, "waypoints": w, "distance_m": d, "mission_time_s": t}
             for (b, w), (d, t) in THESIS_DISTANCE_MODE.items()
         ],
-        "summary": summary_rows(scenarios, cfg.controllers, runs),
+        "summary": summary_rows(every, [c for c in CONTROLLERS if c in ran], runs),
         "runs": runs,
         "trajectories": {"scenario": plot_name, "seed": 0, "by_controller": tracks},
     }
@@ -196,6 +215,30 @@ def run_evaluation(
     (out_dir / "controller_eval.md").write_text(render_markdown(result))
     plot(result, out_dir)
     return result
+
+
+_MUST_MATCH = ("speed_nano_mps", "speed_quad_mps", "near_miss_m", "max_time_s")
+
+
+def _previous(out_dir: Path, cfg: EvalConfig) -> dict[str, Any] | None:
+    """The earlier evaluation in ``out_dir``, if any; refused when flown under other settings."""
+    path = out_dir / "controller_eval.json"
+    if not path.is_file():
+        return None
+    try:
+        old = json.loads(path.read_text())
+        old_cfg, old["runs"], old["trajectories"] = old["config"], old["runs"], old["trajectories"]
+    except (ValueError, KeyError, TypeError) as exc:
+        raise ValueError(f"{path}: not an evaluation report ({exc})") from None
+    mine = asdict(cfg)
+    for key in _MUST_MATCH:
+        if old_cfg.get(key) != mine[key]:
+            raise ValueError(
+                f"{path} was flown with {key}={old_cfg.get(key)!r}, this run has "
+                f"{mine[key]!r}; use another --out or the same setting"
+            )
+    old.setdefault("commands", [])
+    return old  # type: ignore[no-any-return]
 
 
 def _fly(
@@ -231,6 +274,8 @@ def summary_rows(
         ref = THESIS_DISTANCE_MODE.get((sc.bound, sc.waypoints)) if sc.family == "thesis" else None
         for name in controllers:
             mine = [r for r in runs if r["name"] == sc.name and r["controller"] == name]
+            if not mine:
+                continue
             stats = summarise([_as_result(r) for r in mine])
             out.append({
                 "name": sc.name, "family": sc.family, "airframe": sc.airframe,
@@ -262,13 +307,14 @@ def _table(header: Sequence[str], rows: Iterable[Sequence[str]]) -> list[str]:
     return lines + ["| " + " | ".join(r) + " |" for r in rows]
 
 
-METRIC_HEADER = ["completion %", "failures", "distance m", "time s", "min sep m",
+METRIC_HEADER = ["runs", "completion %", "failures", "distance m", "time s", "min sep m",
                  "near-misses", "collisions", "unfinished"]  # fmt: skip
 
 
 def _metrics(s: dict[str, Any]) -> list[str]:
     return [
-        _fmt(100.0 * s["completion"], 1), _fmt(s["failed"], 1), _fmt(s["distance_m"], 1),
+        str(s.get("runs", 0)), _fmt(100.0 * s["completion"], 1), _fmt(s["failed"], 1),
+        _fmt(s["distance_m"], 1),
         _fmt(s["mission_time_s"], 1), _fmt(s["min_separation_m"], 2), _fmt(s["near_misses"], 1),
         _fmt(s["collisions"], 0), str(s["unfinished"]),
     ]  # fmt: skip
@@ -278,11 +324,12 @@ def render_markdown(result: dict[str, Any]) -> str:
     """The thesis table (reference beside ours), the crossing/dense table and the targets."""
     cfg, summary = result["config"], result["summary"]
     lines = ["# Controller evaluation", ""]
-    if result["command"]:
-        lines.append(f"Command: `{result['command']}`")
+    commands = [c for c in result.get("commands", []) if c]
+    if commands:
+        lines += ["Commands:", "", *(f"    {c}" for c in commands), ""]
     lines += [
-        f"Seeds: {cfg['seeds']} per row (means; min separation is the minimum, collisions the "
-        f"sum over seeds). Near-miss distance: "
+        "Means over the seeds of each row (`runs`); min separation is the minimum and "
+        "collisions the sum over them. Near-miss distance: "
         + ", ".join(f"{a} {d} m" for a, d in cfg["near_miss_m"].items())
         + f". Load average at the end: {result['machine']['load_avg_1_5_15']}.",
         "",

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -61,6 +62,7 @@ def test_tiny_evaluation_writes_table_json_and_plots(tmp_path: Path) -> None:
                      plot_scenario="small-20-distance")  # fmt: skip
     run_evaluation(tmp_path, cfg, progress=False, command="eval-test")
     data = json.loads((tmp_path / "controller_eval.json").read_text())
+    assert data["commands"] == ["eval-test"]
     assert [r["controller"] for r in data["runs"]] == ["guidance", "orca"]
     for run in data["runs"]:
         assert run["completion"] == run["completed"] / run["waypoints"] and run["waypoints"] == 20
@@ -74,7 +76,7 @@ def test_tiny_evaluation_writes_table_json_and_plots(tmp_path: Path) -> None:
     header = next(line for line in table.splitlines() if line.startswith("| bound"))
     for column in ("thesis distance m", "thesis time s", *METRIC_HEADER):
         assert f"| {column} |" in header
-    assert "| small | 20 | distance | guidance | 76.63 | 22.89 |" in table
+    assert "| small | 20 | distance | guidance | 76.63 | 22.89 | 1 | " in table
     assert "| small | 20 | distance | orca |" in table
     for png in ("trajectories.png", "pool_scaling.png"):
         assert (tmp_path / png).stat().st_size > 10_000
@@ -92,7 +94,7 @@ def _summary(name: str, controller: str, near: float, time_s: float) -> dict[str
 
 def test_targets_table_compares_ppo_with_guidance_and_orca() -> None:
     result = {
-        "command": "", "config": {"seeds": 2, "near_miss_m": {"quad": 1.5, "nano": 0.3}},
+        "commands": [], "config": {"seeds": 2, "near_miss_m": {"quad": 1.5, "nano": 0.3}},
         "machine": {"load_avg_1_5_15": [0.1, 0.1, 0.1]},
         "summary": [_summary("swap-6", "guidance", 20.0, 10.0),
                     _summary("swap-6", "orca", 1.0, 12.0),
@@ -101,6 +103,7 @@ def test_targets_table_compares_ppo_with_guidance_and_orca() -> None:
     table = render_markdown(result)
     row = next(line for line in table.splitlines() if line.startswith("| swap-6 | 100.0"))
     assert row == "| swap-6 | 100.0 | 95 | 1.0 | 1.0 | 0 | 5 |"
+    assert "| swap-6 | quad | ppo | 2 | 100.0 |" in table
 
 
 def test_cli_runs_a_subset_and_reports_errors(
@@ -127,3 +130,21 @@ def test_cli_runs_a_subset_and_reports_errors(
     assert "| swap-6 | quad | guidance |" in capsys.readouterr().out
     assert main(["eval", "controller", "--scenarios", "nowhere", "--out", str(tmp_path)]) == 2
     assert "unknown scenario 'nowhere'" in capsys.readouterr().err
+
+
+def test_keep_adds_flights_to_an_earlier_evaluation(tmp_path: Path) -> None:
+    base = EvalConfig(scenarios=("swap-6",), controllers=("guidance",), seeds=1, max_time_s=2.0)
+    first = run_evaluation(tmp_path, base, progress=False, command="first")
+    again = replace(base, controllers=("guidance", "orca"), seeds=2)
+    merged = run_evaluation(tmp_path, again, progress=False, command="second", keep=True)
+    assert merged["runs"][0] == first["runs"][0]
+    assert sorted((r["controller"], r["seed"]) for r in merged["runs"]) == [
+        ("guidance", 0),
+        ("guidance", 1),
+        ("orca", 0),
+        ("orca", 1),
+    ]
+    assert merged["commands"] == ["first", "second"]
+    assert {s["controller"]: s["runs"] for s in merged["summary"]} == {"guidance": 2, "orca": 2}
+    with pytest.raises(ValueError, match="max_time_s=2.0"):
+        run_evaluation(tmp_path, replace(base, max_time_s=3.0), progress=False, keep=True)
