@@ -1,5 +1,43 @@
-"""The learned swarm controller (PPO, stable-baselines3).
+"""Every swarm controller, classical and learned, behind one interface.
 
-Not built yet: until it is, the server steers vehicles with the guidance law in
-``server.control.guidance`` behind the same ``Controller`` interface.
+The server picks a controller by name and calls it once per control tick
+with the whole fleet (`policies.base.Controller`): ``guidance`` (straight at
+the waypoint), ``orca`` (guidance corrected by reciprocal velocity
+obstacles) and ``ppo`` (guidance plus the shipped PPO policy's learned
+correction, the default). Training, evaluation and benchmarks of them live
+here too; this package imports `sitl` and `missions`, never `server`.
 """
+
+from __future__ import annotations
+
+from policies.base import Controller, FleetObservation
+
+CONTROLLERS = ("ppo", "orca", "guidance")
+"""Names `make_controller` knows, the default first."""
+
+
+def make_controller(name: str, near_miss_m: float = 1.5) -> Controller:
+    """The controller called ``name``; ``near_miss_m`` is the airframe's near-miss distance.
+
+    Raises ValueError for an unknown name, and `policies.ppo.PolicyFileError`
+    when the PPO policy cannot be loaded.
+    """
+    if name == "guidance":
+        from policies.guidance import GuidanceController
+
+        return GuidanceController()
+    if name == "orca":
+        from policies.orca import ORCA_RADIUS_M, OrcaController
+
+        # The radius follows the airframe: 1.8 m apart for the quad, 0.4 m for the nano.
+        radius = ORCA_RADIUS_M["quad"] * near_miss_m / 1.5 if near_miss_m >= 1.0 else \
+            ORCA_RADIUS_M["nano"] * near_miss_m / 0.3
+        return OrcaController(radius_m=radius)
+    if name == "ppo":
+        from policies.ppo import PPOController
+
+        return PPOController(near_miss_m=near_miss_m)
+    raise ValueError(f"unknown controller {name!r}; known: {', '.join(CONTROLLERS)}")
+
+
+__all__ = ["CONTROLLERS", "Controller", "FleetObservation", "make_controller"]

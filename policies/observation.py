@@ -24,7 +24,7 @@ Non-finite inputs become zeros and every feature is clipped to +-10.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -87,6 +87,7 @@ def build_observation(
     spec: ObservationSpec,
 ) -> np.ndarray:
     """(N, spec.size) float32 observations; ``history`` is (N, HISTORY, 3), newest first."""
+    obs = _finite(obs)
     n = len(obs)
     vmax = np.maximum(np.asarray(obs.max_speed_mps, dtype=float), 0.1)
     pos, vel = obs.positions, obs.velocities
@@ -113,6 +114,19 @@ def build_observation(
     out = np.concatenate([*own, neigh], axis=1)
     out = np.nan_to_num(out, nan=0.0, posinf=0.0, neginf=0.0)
     return np.clip(out, -10.0, 10.0).astype(np.float32)
+
+
+def _finite(obs: FleetObservation) -> FleetObservation:
+    """The observation with every non-finite number replaced by zero."""
+    def clean(a: np.ndarray | None) -> np.ndarray | None:
+        return None if a is None else np.nan_to_num(np.asarray(a, dtype=float), nan=0.0,
+                                                    posinf=0.0, neginf=0.0)
+    return replace(
+        obs, positions=clean(obs.positions), velocities=clean(obs.velocities),
+        targets=clean(obs.targets), max_speed_mps=clean(obs.max_speed_mps),
+        attitudes=clean(obs.attitudes), body_rates=clean(obs.body_rates),
+        obstacle_positions=clean(obs.obstacle_positions),
+        obstacle_velocities=clean(obs.obstacle_velocities))
 
 
 def _neighbour_features(

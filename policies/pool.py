@@ -51,13 +51,16 @@ def generate_pool(
     """(n, 3) random waypoints inside ``bounds``, at least ``min_separation_m`` apart.
 
     Where the volume cannot hold ``n`` points that far apart, the separation
-    shrinks (halving) until rejection sampling succeeds, so a dense pool is
-    still spread out as far as the space allows.
+    starts from what random packing can reach and shrinks (halving) until
+    rejection sampling succeeds, so a dense pool is still spread out as far
+    as the space allows.
     """
     lo, hi = np.asarray(bounds[0], float), np.asarray(bounds[1], float)
     if n < 0 or np.any(hi < lo):
         raise ValueError(f"bad pool request: n={n}, bounds={bounds}")
-    sep = min_separation_m
+    volume = float(np.prod(np.maximum(hi - lo, 1e-3)))
+    # Random packing rarely beats ~0.6 of the cubic-lattice spacing: start no higher.
+    sep = min(min_separation_m, 0.6 * (volume / max(n, 1)) ** (1.0 / 3.0))
     while True:
         points = _sample_separated(n, lo, hi, sep, rng)
         if points is not None:
@@ -72,7 +75,7 @@ def _sample_separated(
     count, tries = 0, 0
     while count < n:
         tries += 1
-        if tries > 200 * (n + 10):
+        if tries > 50 * (n + 10):
             return None
         q = rng.uniform(lo, hi)
         if count and sep > 0 and np.min(np.linalg.norm(points[:count] - q, axis=1)) < sep:

@@ -85,7 +85,8 @@ class ActorPolicy:
             **metadata,
             "observation": self.obs_spec.as_dict(),
             "action": asdict(self.action_spec),
-            "net_arch": list(NET_ARCH),
+            "net_arch": [m.out_features for m in self.network
+                         if isinstance(m, nn.Linear)][:-1],
             "normalisation": {
                 "mean": [float(v) for v in self.obs_mean],
                 "var": [float(v) for v in (self.obs_std**2)],

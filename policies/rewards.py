@@ -92,7 +92,8 @@ def compute_rewards(x: RewardInputs, cfg: RewardConfig) -> np.ndarray:
     r -= np.maximum(0.0, cfg.close_neighbour_units - units).sum(axis=1)
     band = (units >= cfg.spacing_low_units) & (units <= cfg.spacing_high_units)
     width = cfg.spacing_high_units - cfg.spacing_low_units
-    r += np.where(band, cfg.spacing_bonus * (units - cfg.spacing_low_units) / width, 0.0).sum(1)
+    above = np.where(band, units - cfg.spacing_low_units, 0.0)
+    r += (cfg.spacing_bonus * above / width).sum(axis=1)
     r += cfg.near_miss * (x.neighbour_distance < x.near_miss_m).sum(axis=1)
     k = x.completions
     bonus = cfg.completion * np.maximum(cfg.completion_floor, 1.0 - cfg.completion_decay * (k - 1))

@@ -228,8 +228,13 @@ def save_checkpoint(model: PPO, run_dir: Path, steps: int) -> None:
 
 
 def train(cfg: TrainConfig, run_dir: Path, resume: bool = False,
-          command: str | None = None, ship: bool = False) -> dict[str, Any]:
-    """Train (or resume) in ``run_dir``; returns the exported policy's metadata."""
+          command: str | None = None, ship: bool = False,
+          eval_policy: bool = True) -> dict[str, Any]:
+    """Train (or resume) in ``run_dir``; returns the exported policy's metadata.
+
+    ``eval_policy=False`` skips the task-metric evaluations before and after
+    (for quick checks); the periodic ones still follow ``eval_every``.
+    """
     run_dir.mkdir(parents=True, exist_ok=True)
     _log_to(run_dir / "train.log")
     torch.set_num_threads(cfg.threads)
@@ -267,14 +272,14 @@ def train(cfg: TrainConfig, run_dir: Path, resume: bool = False,
              venv.num_envs, cfg.fleets, start_steps, cfg.total_steps)
     monitor = TrainingMonitor(run_dir, cfg, start_steps)
     started = time.monotonic()
-    baseline = evaluate_policy(None)
+    baseline = evaluate_policy(None) if eval_policy else {}
     remaining = max(0, cfg.total_steps - start_steps)
     if remaining:
         model.learn(total_timesteps=remaining, callback=monitor, reset_num_timesteps=False,
                     tb_log_name="ppo")
     wall = time.monotonic() - started
     save_checkpoint(model, run_dir, model.num_timesteps)
-    final = monitor.evaluate(model.num_timesteps)
+    final = monitor.evaluate(model.num_timesteps) if eval_policy else {}
     policy = export_policy(model, env, cfg)
     previous_wall = _previous_wall(run_dir)
     meta = {

@@ -1,0 +1,85 @@
+"""Observation layout and sizes, neighbour features, sanitising, the action mapping."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from policies.base import FleetObservation
+from policies.guidance import guidance_velocity
+from policies.observation import (
+    HISTORY,
+    NEIGHBOUR_FEATURES,
+    OWN_FEATURES,
+    ActionSpec,
+    ObservationSpec,
+    build_observation,
+)
+
+
+def _fleet(n: int, spread: float = 3.0) -> FleetObservation:
+    rng = np.random.default_rng(n)
+    pos = rng.uniform(-spread * n, spread * n, (n, 3))
+    return FleetObservation(positions=pos, velocities=rng.normal(0, 1, (n, 3)),
+                            targets=pos + rng.normal(0, 5, (n, 3)),
+                            max_speed_mps=np.full(n, 4.0))
+
+
+@pytest.mark.parametrize("n", [1, 2, 6, 20, 50])
+@pytest.mark.parametrize("k", [0, 3, 6])
+def test_layout_size_for_any_fleet_and_k(n: int, k: int) -> None:
+    spec = ObservationSpec(neighbours=k)
+    x = build_observation(_fleet(n), np.zeros((n, HISTORY, 3)), 1.5, spec)
+    assert x.shape == (n, OWN_FEATURES + NEIGHBOUR_FEATURES * k) == (n, spec.size)
+    assert x.dtype == np.float32 and np.all(np.isfinite(x))
+    mask = x[:, OWN_FEATURES:].reshape(n, k, NEIGHBOUR_FEATURES)[:, :, -1] if k else None
+    if k:
+        assert np.array_equal(mask.sum(axis=1), np.full(n, min(k, n - 1)))
+
+
+def test_neighbours_are_nearest_first_and_relative() -> None:
+    pos = np.array([[0.0, 0, 5], [1.0, 0, 5], [0, 4.0, 5], [10.0, 0, 5]])
+    vel = np.array([[0.0, 0, 0], [-1.0, 0, 0], [0, 0, 0], [0, 0, 0]])
+    obs = FleetObservation(pos, vel, pos, np.full(4, 2.0))
+    x = build_observation(obs, np.zeros((4, HISTORY, 3)), 1.5, ObservationSpec(neighbours=2))
+    n0 = x[0, OWN_FEATURES:].reshape(2, NEIGHBOUR_FEATURES)
+    scale = 4 * 1.5
+    assert n0[0, :3] == pytest.approx([1 / scale, 0, 0], abs=1e-6)   # vehicle 1, nearest
+    assert n0[1, :3] == pytest.approx([0, 4 / scale, 0], abs=1e-6)   # vehicle 2
+    assert n0[0, 3:6] == pytest.approx([-0.5, 0, 0], abs=1e-6)       # relative velocity / vmax
+    assert n0[0, 7] == pytest.approx(1.0 / 5.0, abs=1e-6)            # closest approach in 1 s
+    assert n0[0, 8] == pytest.approx(0.0, abs=1e-6)                  # ... at zero distance
+
+
+def test_obstacles_count_as_neighbours() -> None:
+    obs = FleetObservation(np.array([[0.0, 0, 5]]), np.zeros((1, 3)), np.array([[5.0, 0, 5]]),
+                           np.array([3.0]), obstacle_positions=np.array([[2.0, 0, 5]]),
+                           obstacle_velocities=np.zeros((1, 3)))
+    x = build_observation(obs, np.zeros((1, HISTORY, 3)), 1.5, ObservationSpec(neighbours=2))
+    n0 = x[0, OWN_FEATURES:].reshape(2, NEIGHBOUR_FEATURES)
+    assert n0[0, -1] == 1.0 and n0[1, -1] == 0.0 and n0[0, 0] > 0
+
+
+def test_non_finite_inputs_are_sanitised() -> None:
+    obs = _fleet(3)
+    obs.positions[1, 0] = np.nan
+    obs.velocities[2, 1] = np.inf
+    x = build_observation(obs, np.zeros((3, HISTORY, 3)), 1.5, ObservationSpec())
+    assert np.all(np.isfinite(x)) and np.abs(x).max() <= 10.0
+
+
+def test_history_is_in_the_observation_newest_first() -> None:
+    obs = _fleet(2)
+    hist = np.zeros((2, HISTORY, 3))
+    hist[0, 0] = [0.5, -0.5, 0.25]
+    x = build_observation(obs, hist, 1.5, ObservationSpec())
+    assert x[0, 13:16] == pytest.approx([0.5, -0.5, 0.25])
+
+
+def test_zero_action_is_the_guidance_law_and_sum_is_clipped() -> None:
+    obs = _fleet(4)
+    spec = ActionSpec()
+    assert np.allclose(spec.setpoints(obs, np.zeros((4, 3))), guidance_velocity(obs))
+    v = spec.setpoints(obs, np.ones((4, 3)) * 5.0)  # out of range actions are clipped
+    assert np.all(np.linalg.norm(v[:, :2], axis=1) <= 4.0 + 1e-9)
+    assert np.all(np.abs(v[:, 2]) <= spec.max_vertical_mps + 1e-9)

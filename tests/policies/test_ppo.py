@@ -1,0 +1,81 @@
+"""A short training run saves a policy that loads and flies; mismatched files are refused."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from policies.observation import ObservationSpec
+from policies.ppo import DEFAULT_POLICY, PolicyFileError, PPOController, load_policy
+from policies.runner import run_episode
+from policies.scenarios import pool_scenario
+from policies.sim import SimConfig
+from policies.train import TrainConfig, parse_fleets, train
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    run = tmp_path_factory.mktemp("train")
+    cfg = TrainConfig(total_steps=1024, fleets="quad:2,nano:2", n_steps=128, batch_size=64,
+                      n_epochs=1, checkpoint_every=256, eval_every=10**9, net_arch=[32, 32])
+    meta = train(cfg, run, command="test", eval_policy=False)
+    assert meta["steps"] >= 1024
+    return run
+
+
+def test_short_training_saves_a_policy_that_loads_and_flies(trained: Path) -> None:
+    meta = json.loads((trained / "policy" / "ppo_swarm.json").read_text())
+    assert meta["command"] == "test" and meta["seed"] == 0
+    assert meta["observation"] == ObservationSpec().as_dict()
+    assert (trained / "checkpoints" / "latest.zip").is_file()
+    policy = load_policy(trained / "policy" / "ppo_swarm")
+    scenario = pool_scenario(2, 3, seed=0, max_speed_mps=2.0)
+    result = run_episode(PPOController(policy), scenario, SimConfig(randomise=False),
+                         max_time_s=5.0)
+    assert result.vehicles == 2 and np.isfinite(result.distance_m)
+
+
+def test_training_resumes_from_its_checkpoint(trained: Path) -> None:
+    cfg = TrainConfig(total_steps=1536, fleets="ignored:1")
+    meta = train(cfg, trained, resume=True, command="test", eval_policy=False)
+    assert meta["steps"] >= 1536 and meta["config"]["fleets"] == "quad:2,nano:2"
+
+
+def test_policy_for_another_layout_is_refused(trained: Path, tmp_path: Path) -> None:
+    for suffix in (".pt", ".json"):
+        shutil.copy(trained / "policy" / f"ppo_swarm{suffix}", tmp_path / f"p{suffix}")
+    meta = json.loads((tmp_path / "p.json").read_text())
+    meta["observation"]["version"] = 0
+    (tmp_path / "p.json").write_text(json.dumps(meta))
+    with pytest.raises(PolicyFileError, match="layout version 0"):
+        load_policy(tmp_path / "p")
+    meta["observation"] = {"version": 1, "neighbours": 4, "size": 80}
+    (tmp_path / "p.json").write_text(json.dumps(meta))
+    with pytest.raises(PolicyFileError, match="normalisation|weights"):
+        load_policy(tmp_path / "p")
+    (tmp_path / "p.pt").write_bytes(b"not torch")
+    with pytest.raises(PolicyFileError):
+        load_policy(tmp_path / "p")
+    with pytest.raises(PolicyFileError, match="not found"):
+        load_policy(tmp_path / "missing")
+
+
+def test_fleet_spec_errors_name_the_bad_part() -> None:
+    assert parse_fleets("quad:3, nano:2") == [("quad", 3), ("nano", 2)]
+    with pytest.raises(ValueError, match="'heli:2'"):
+        parse_fleets("quad:1,heli:2")
+
+
+@pytest.mark.skipif(not DEFAULT_POLICY.with_suffix(".pt").is_file(),
+                    reason="no shipped policy in this checkout yet")
+def test_shipped_policy_loads_and_matches_the_layout() -> None:
+    policy = load_policy()
+    assert policy.obs_spec == ObservationSpec(neighbours=policy.obs_spec.neighbours)
+    assert DEFAULT_POLICY.with_suffix(".pt").stat().st_size < 5_000_000
+    meta = policy.metadata
+    for key in ("command", "steps", "seed", "wall_time_s", "evaluation"):
+        assert key in meta
