@@ -160,8 +160,6 @@ def run_evaluation(
     missing (scenario, controller, seed) flights are flown, and the report
     covers them all: a controller can be added to an earlier evaluation.
     """
-    from tqdm import tqdm
-
     _check(cfg)
     previous = _previous(out_dir, cfg) if keep else None
     scenarios = protocol(cfg)
@@ -173,27 +171,12 @@ def run_evaluation(
     )
     todo = [(sc, name, seed) for sc in scenarios for name in cfg.controllers
             for seed in range(cfg.seeds) if (sc.name, name, seed) not in done]  # fmt: skip
-    airframes = {t[0].airframe for t in todo}
-    controllers = {(c, a): make_controller(c, a, cfg.policy)
-                   for c in {t[1] for t in todo} for a in airframes}  # fmt: skip
-    sims: dict[tuple[str, int], SwarmSim] = {}
-    runs: list[dict[str, Any]] = list(previous["runs"]) if previous else []
     tracks: dict[str, Any] = {}
     if previous and previous["trajectories"]["scenario"] == plot_name:
         tracks.update(previous["trajectories"]["by_controller"])
-    try:
-        with tqdm(total=len(todo), disable=not progress, desc="eval controller") as bar:
-            for sc, name, seed in todo:
-                bar.set_postfix_str(f"{sc.name} {name}")
-                record = sc.name == plot_name and seed == 0
-                flight = _fly(sc, controllers[(name, sc.airframe)], seed, cfg, sims, record)
-                runs.append(_row(sc, seed, flight))
-                if record:
-                    tracks[name] = flight.trajectories
-                bar.update(1)
-    finally:
-        for sim in sims.values():
-            sim.close()
+    runs, new_tracks = _fly_all(todo, cfg, plot_name, progress)
+    runs = [*(previous["runs"] if previous else []), *runs]
+    tracks.update(new_tracks)
     names = list(dict.fromkeys([*(r["name"] for r in runs), *(s.name for s in scenarios)]))
     counts = tuple(sorted({*cfg.waypoints, *(r["n_waypoints"] for r in runs)}))
     every = protocol(replace(cfg, scenarios=tuple(names), waypoints=counts))
@@ -215,6 +198,34 @@ def run_evaluation(
     (out_dir / "controller_eval.md").write_text(render_markdown(result))
     plot(result, out_dir)
     return result
+
+
+def _fly_all(
+    todo: list[tuple[EvalScenario, str, int]], cfg: EvalConfig, plot_name: str, progress: bool
+) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+    """Fly every (scenario, controller, seed); one simulation per airframe and fleet size."""
+    from tqdm import tqdm
+
+    airframes = {t[0].airframe for t in todo}
+    controllers = {(c, a): make_controller(c, a, cfg.policy)
+                   for c in {t[1] for t in todo} for a in airframes}  # fmt: skip
+    sims: dict[tuple[str, int], SwarmSim] = {}
+    runs: list[dict[str, Any]] = []
+    tracks: dict[str, Any] = {}
+    try:
+        with tqdm(total=len(todo), disable=not progress, desc="eval controller") as bar:
+            for sc, name, seed in todo:
+                bar.set_postfix_str(f"{sc.name} {name}")
+                record = sc.name == plot_name and seed == 0
+                flight = _fly(sc, controllers[(name, sc.airframe)], seed, cfg, sims, record)
+                runs.append(_row(sc, seed, flight))
+                if record:
+                    tracks[name] = flight.trajectories
+                bar.update(1)
+    finally:
+        for sim in sims.values():
+            sim.close()
+    return runs, tracks
 
 
 _MUST_MATCH = ("speed_nano_mps", "speed_quad_mps", "near_miss_m", "max_time_s")
