@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from policies import make_controller as registry_controller
 from policies.base import Controller, FleetObservation
 from sitl.physics import PhysicsVariant, World
 from sitl.vehicle_models import MODELS
@@ -98,24 +99,22 @@ def machine_state() -> dict[str, Any]:
 
 
 CONTROLLERS = ("guidance", "orca", "ppo")
+"""The controllers of `policies.CONTROLLERS` in report order: the baselines first."""
 
 
 def make_controller(name: str, model: str, policy: Path | str | None = None) -> Controller:
-    """A controller by name, for airframe ``model``; ``policy``: a PPO file (default shipped)."""
-    if name == "guidance":
-        from policies.guidance import GuidanceController
+    """``name`` from the package's registry, set up for airframe ``model``.
 
-        return GuidanceController()
-    if name == "orca":
-        from policies.orca import OrcaController
+    ``policy`` replaces the shipped PPO policy file.
+    """
+    from policies.sim import NEAR_MISS_M
 
-        return OrcaController.for_airframe(model)
-    if name == "ppo":
+    near_miss = NEAR_MISS_M[model]
+    if name == "ppo" and policy is not None:
         from policies.ppo import PPOController
-        from policies.sim import NEAR_MISS_M
 
-        return PPOController(policy, near_miss_m=NEAR_MISS_M[model])
-    raise ValueError(f"unknown controller {name!r}; choose from {', '.join(CONTROLLERS)}")
+        return PPOController(policy, near_miss_m=near_miss)
+    return registry_controller(name, near_miss)
 
 
 def _timing_controller(name: str, cfg: BenchConfig) -> tuple[Controller, str]:
