@@ -154,6 +154,8 @@ class OrcaController:
         near = (dist_sq < reach * reach) & (
             closest_vertical_gap(dz, dvz, self.time_horizon_s) < self.vertical_gap_m
         )
+        known = np.isfinite(pos).all(axis=1) & np.isfinite(vel).all(axis=1)
+        near &= known[None, :] & known[:n, None]
         near[np.arange(n), np.arange(n)] = False
         key = np.where(near, dist_sq, np.inf)
         k = min(self.max_neighbours, n - 1)

@@ -147,6 +147,16 @@ def test_neighbour_closing_vertically_counts_before_it_arrives() -> None:
     assert not np.allclose(ctrl.setpoints(sinking)[:, :2], guidance_velocity(sinking)[:, :2])
 
 
+def test_vehicle_with_unknown_state_is_no_neighbour() -> None:
+    """A vehicle whose telemetry is not finite does not bend the others' velocities."""
+    ctrl = OrcaController()
+    pos = np.array([[-3.0, 0.0, 2.0], [0.0, 1.0, 2.0]])
+    vel = np.array([[4.0, 0.0, 0.0], [np.nan, 0.0, 0.0]])
+    obs = _obs(pos, vel, np.array([[10.0, 0.0, 2.0], [0.0, 1.0, 2.0]]))
+    v = ctrl.setpoints(obs)
+    assert np.array_equal(v[0], guidance_velocity(obs)[0])
+
+
 def _obstacle_run() -> float:
     """A vehicle hovering on its waypoint while a non-reacting vehicle flies straight at it."""
     ctrl = OrcaController()
