@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import json
 import logging
+import pickle
 import shlex
 import shutil
 import sys
@@ -71,6 +72,13 @@ class TrainConfig:
     checkpoint_every: int = 100_000
     eval_every: int = 200_000
     time_limit_min: float | None = None
+    bc_steps: int = 0
+    """Vehicle-steps of ORCA demonstrations to behaviour-clone the actor from before PPO
+    (0: none). The demonstrations are flown with the teacher's action plus noise."""
+    bc_epochs: int = 8
+    bc_noise: float = 0.3
+    critic_warmup_rollouts: int = 0
+    """After cloning, this many rollouts train only the critic (the actor is frozen)."""
     threads: int = 1
     """torch threads: one, since more threads thrash on a shared 2-core machine."""
     net_arch: list[int] = field(default_factory=lambda: list(NET_ARCH))
@@ -144,11 +152,102 @@ def export_policy(model: PPO, vecnorm: VecNormalize, cfg: TrainConfig) -> ActorP
                        vecnorm.clip_obs, vecnorm.epsilon)
 
 
+def teacher_actions(env: SwarmEnv, teacher: Any) -> np.ndarray:
+    """(N, 3) normalised actions that make ``env``'s set-points equal the ``teacher``'s."""
+    from policies.guidance import guidance_velocity
+
+    obs = env._fleet_obs
+    spec = env.config.action
+    corr = teacher.setpoints(obs) - guidance_velocity(obs, max_vertical_mps=spec.max_vertical_mps)
+    scale = np.stack([spec.horizontal_fraction * obs.max_speed_mps] * 2
+                     + [np.full(len(obs), spec.vertical_mps)], axis=1)
+    return np.clip(corr / scale, -1.0, 1.0)
+
+
+def behaviour_clone(model: PPO, env: VecNormalize, cfg: TrainConfig) -> dict[str, float]:
+    """Fit the actor's mean to ORCA's corrections on states the teacher (plus noise) visits.
+
+    Gives PPO a start that already keeps vehicles apart; the observation
+    statistics of VecNormalize are updated from the same states.
+    """
+    from policies import make_controller
+
+    venv = env.venv
+    assert isinstance(venv, VehicleVecEnv)
+    teachers = [make_controller("orca", e.near_miss_m) for e in venv.envs]
+    rng = np.random.default_rng(cfg.seed + 7)
+    xs, ys = [], []
+    obs = venv.reset()
+    ticks = max(1, cfg.bc_steps // venv.num_envs)
+    for _ in tqdm(range(ticks), desc="demonstrations", unit="tick", file=sys.stderr,
+                  mininterval=5.0):
+        target = np.concatenate([teacher_actions(e, t) for e, t in
+                                 zip(venv.envs, teachers, strict=True)])
+        xs.append(obs.copy())
+        ys.append(target)
+        env.obs_rms.update(obs)
+        noisy = np.clip(target + rng.normal(0.0, cfg.bc_noise, target.shape), -1.0, 1.0)
+        obs, _, _, _ = venv.step(noisy.astype(np.float32))
+    x_raw, y = np.concatenate(xs), np.concatenate(ys).astype(np.float32)
+    x = env.normalize_obs(x_raw).astype(np.float32)
+    policy = model.policy
+    actor = [*policy.mlp_extractor.policy_net.parameters(), *policy.action_net.parameters()]
+    opt = torch.optim.Adam(actor, lr=1e-3)
+    xt, yt = torch.as_tensor(x), torch.as_tensor(y)
+    with torch.no_grad():
+        first = float(torch.nn.functional.mse_loss(
+            policy.action_net(policy.mlp_extractor.forward_actor(xt)), yt))
+    losses = []
+    for _ in range(cfg.bc_epochs):
+        perm = torch.randperm(len(xt))
+        for k in range(0, len(xt), 256):
+            idx = perm[k:k + 256]
+            mean = policy.action_net(policy.mlp_extractor.forward_actor(xt[idx]))
+            loss = torch.nn.functional.mse_loss(mean, yt[idx])
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            losses.append(float(loss.detach()))
+        log.info("behaviour cloning epoch: mse %.4f over %d samples", np.mean(losses[-50:]),
+                 len(xt))
+    return {"samples": len(xt), "initial_mse": first, "final_mse": float(np.mean(losses[-50:]))}
+
+
+class CriticWarmup(BaseCallback):
+    """Freezes the actor (weights and log-std) for the first rollouts after cloning."""
+
+    def __init__(self, rollouts: int) -> None:
+        super().__init__()
+        self.left = rollouts
+
+    def _actor(self) -> list[torch.nn.Parameter]:
+        p = self.model.policy
+        return [*p.mlp_extractor.policy_net.parameters(), *p.action_net.parameters(),
+                p.log_std]
+
+    def _on_training_start(self) -> None:
+        if self.left > 0:
+            for param in self._actor():
+                param.requires_grad_(False)
+
+    def _on_rollout_end(self) -> None:
+        self.left -= 1
+        if self.left == 0:
+            for param in self._actor():
+                param.requires_grad_(True)
+            log.info("critic warm-up over: the actor trains from now on")
+
+    def _on_step(self) -> bool:
+        return True
+
+
 class TrainingMonitor(BaseCallback):
     """Progress bar, episode task metrics, checkpoints, periodic evaluation, wall budget."""
 
-    def __init__(self, run_dir: Path, cfg: TrainConfig, start_steps: int) -> None:
+    def __init__(self, run_dir: Path, cfg: TrainConfig, start_steps: int,
+                 prior_wall_s: float = 0.0) -> None:
         super().__init__()
+        self.prior_wall_s = prior_wall_s
         self.run_dir, self.cfg = run_dir, cfg
         self.started = time.monotonic()
         self.deadline = (None if cfg.time_limit_min is None
@@ -159,6 +258,7 @@ class TrainingMonitor(BaseCallback):
                         desc="ppo", file=sys.stderr, mininterval=5.0, smoothing=0.05)
         self.fleet_episodes: list[dict[str, Any]] = []
         self.stopped_by_budget = False
+        self.best_score: tuple[float, ...] | None = None
 
     def _on_step(self) -> bool:
         steps = self.num_timesteps
@@ -168,7 +268,8 @@ class TrainingMonitor(BaseCallback):
                 self.fleet_episodes.append(info["fleet_episode"])
         if steps >= self.next_checkpoint:
             self.next_checkpoint += self.cfg.checkpoint_every
-            save_checkpoint(self.model, self.run_dir, steps)
+            save_checkpoint(self.model, self.run_dir, steps,
+                            self.prior_wall_s + time.monotonic() - self.started)
         if steps >= self.next_eval:
             self.next_eval += self.cfg.eval_every
             self.evaluate(steps)
@@ -204,6 +305,16 @@ class TrainingMonitor(BaseCallback):
         record = {"steps": steps, "wall_s": time.monotonic() - self.started, **figures}
         with (self.run_dir / "eval.jsonl").open("a") as f:
             f.write(json.dumps(record) + "\n")
+        score = (round(total["completion"], 3), -total["collisions"], -total["near_misses"],
+                 -total["mission_time_s"])
+        if self.best_score is None or score > self.best_score:
+            self.best_score = score
+            export_policy(self.model, vecnorm, self.cfg).save(
+                self.run_dir / "best" / "ppo_swarm",
+                {"steps": steps, "seed": self.cfg.seed, "evaluation": {"ppo": figures},
+                 "config": asdict(self.cfg), "note": "best periodic evaluation so far"})
+            log.info("best evaluation so far at %d steps: exported to %s", steps,
+                     self.run_dir / "best")
         log.info("eval at %d steps: completion %.2f, near-misses %.1f, collisions %d, "
                  "time %.1f s", steps, total["completion"], total["near_misses"],
                  int(total["collisions"]), total["mission_time_s"])
@@ -213,7 +324,8 @@ class TrainingMonitor(BaseCallback):
         self.bar.close()
 
 
-def save_checkpoint(model: PPO, run_dir: Path, steps: int) -> None:
+def save_checkpoint(model: PPO, run_dir: Path, steps: int,
+                    wall_s: float | None = None) -> None:
     """Write ``checkpoints/latest.*`` atomically enough: files first, the pointer last."""
     ck = run_dir / "checkpoints"
     ck.mkdir(parents=True, exist_ok=True)
@@ -223,7 +335,8 @@ def save_checkpoint(model: PPO, run_dir: Path, steps: int) -> None:
     vecnorm.save(str(ck / "latest_vecnorm_tmp.pkl"))
     (ck / "latest_tmp.zip").replace(ck / "latest.zip")
     (ck / "latest_vecnorm_tmp.pkl").replace(ck / "latest_vecnorm.pkl")
-    (ck / "latest.json").write_text(json.dumps({"steps": steps, "time": time.time()}))
+    (ck / "latest.json").write_text(json.dumps({"steps": steps, "time": time.time(),
+                                                "wall_time_s": wall_s}))
     log.info("checkpoint at %d steps in %s", steps, ck)
 
 
@@ -270,31 +383,39 @@ def train(cfg: TrainConfig, run_dir: Path, resume: bool = False,
         )
     log.info("training %s: %d vehicle slots over fleets %s, %d -> %d steps", run_dir,
              venv.num_envs, cfg.fleets, start_steps, cfg.total_steps)
-    monitor = TrainingMonitor(run_dir, cfg, start_steps)
+    prior_wall = _previous_wall(run_dir) if resume else 0.0
+    monitor = TrainingMonitor(run_dir, cfg, start_steps, prior_wall)
     started = time.monotonic()
     baseline = evaluate_policy(None) if eval_policy else {}
+    cloned: dict[str, float] = {}
+    callbacks: list[BaseCallback] = [monitor]
+    if cfg.bc_steps and start_steps == 0:
+        cloned = behaviour_clone(model, env, cfg)
+        save_checkpoint(model, run_dir, 0, time.monotonic() - started)
+        if eval_policy:
+            monitor.evaluate(0)
+        callbacks.append(CriticWarmup(cfg.critic_warmup_rollouts))
     remaining = max(0, cfg.total_steps - start_steps)
     if remaining:
-        model.learn(total_timesteps=remaining, callback=monitor, reset_num_timesteps=False,
+        model.learn(total_timesteps=remaining, callback=callbacks, reset_num_timesteps=False,
                     tb_log_name="ppo")
     wall = time.monotonic() - started
-    save_checkpoint(model, run_dir, model.num_timesteps)
+    save_checkpoint(model, run_dir, model.num_timesteps, prior_wall + wall)
     final = monitor.evaluate(model.num_timesteps) if eval_policy else {}
     policy = export_policy(model, env, cfg)
-    previous_wall = _previous_wall(run_dir)
     meta = {
         "command": command,
         "steps": int(model.num_timesteps),
         "seed": cfg.seed,
         "config": asdict(cfg),
-        "wall_time_s": round(previous_wall + wall, 1),
+        "wall_time_s": round(prior_wall + wall, 1),
         "stopped_by_budget": monitor.stopped_by_budget,
+        "behaviour_cloning": cloned or None,
         "evaluation": {"ppo": final, "guidance": baseline,
                        "note": "fixed scenarios of policies.train.eval_scenarios, "
                                "flown at the SITL's 240 Hz autopilot rate"},
         "torch": torch.__version__,
     }
-    (run_dir / "wall.json").write_text(json.dumps({"wall_time_s": meta["wall_time_s"]}))
     policy.save(run_dir / "policy" / "ppo_swarm", meta)
     if ship:
         for suffix in (".pt", ".json"):
@@ -305,9 +426,49 @@ def train(cfg: TrainConfig, run_dir: Path, resume: bool = False,
     return meta
 
 
+def export_checkpoint(run_dir: Path, ship: bool = False, command: str | None = None,
+                      evaluate: bool = True) -> dict[str, Any]:
+    """Export the latest checkpoint of ``run_dir`` as a policy (and optionally ship it).
+
+    For a run that was stopped before it finished, or to ship an earlier
+    checkpoint: the metadata records the checkpoint's steps and the run's
+    configuration, and (with ``evaluate``) fresh evaluation figures.
+    """
+    ck = run_dir / "checkpoints"
+    if not (ck / "latest.zip").is_file():
+        raise FileNotFoundError(f"{run_dir} has no checkpoint to export")
+    cfg = TrainConfig(**json.loads((run_dir / "config.json").read_text()))
+    model = PPO.load(ck / "latest.zip", device="cpu")
+    with (ck / "latest_vecnorm.pkl").open("rb") as f:
+        vecnorm = pickle.load(f)
+    policy = export_policy(model, vecnorm, cfg)
+    state = json.loads((ck / "latest.json").read_text())
+    meta = {
+        "command": command or "swarmlink train controller",
+        "steps": int(model.num_timesteps),
+        "seed": cfg.seed,
+        "config": asdict(cfg),
+        "wall_time_s": state.get("wall_time_s"),
+        "exported_from": "checkpoint",
+        "evaluation": ({"ppo": evaluate_policy(policy), "guidance": evaluate_policy(None),
+                        "note": "fixed scenarios of policies.train.eval_scenarios, flown at "
+                                "the SITL's 240 Hz autopilot rate"} if evaluate else {}),
+        "torch": torch.__version__,
+    }
+    policy.save(run_dir / "policy" / "ppo_swarm", meta)
+    if ship:
+        for suffix in (".pt", ".json"):
+            shutil.copy(run_dir / "policy" / f"ppo_swarm{suffix}",
+                        DEFAULT_POLICY.with_suffix(suffix))
+    return meta
+
+
 def _previous_wall(run_dir: Path) -> float:
-    f = run_dir / "wall.json"
-    return float(json.loads(f.read_text())["wall_time_s"]) if f.is_file() else 0.0
+    """Wall time the run had spent up to its latest checkpoint [s] (0 if unknown)."""
+    f = run_dir / "checkpoints" / "latest.json"
+    if not f.is_file():
+        return 0.0
+    return float(json.loads(f.read_text()).get("wall_time_s") or 0.0)
 
 
 def _log_to(path: Path) -> None:

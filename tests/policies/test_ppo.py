@@ -64,6 +64,35 @@ def test_policy_for_another_layout_is_refused(trained: Path, tmp_path: Path) -> 
         load_policy(tmp_path / "missing")
 
 
+def test_behaviour_cloning_fits_the_teacher_and_warmup_freezes_the_actor(
+        tmp_path: Path) -> None:
+    cfg = TrainConfig(total_steps=256, fleets="quad:4", n_steps=64, batch_size=64, n_epochs=1,
+                      bc_steps=1200, bc_epochs=20, critic_warmup_rollouts=3,
+                      checkpoint_every=10**9, eval_every=10**9, net_arch=[32, 32])
+    meta = train(cfg, tmp_path, command="test", eval_policy=False)
+    bc = meta["behaviour_cloning"]
+    assert bc["samples"] >= 1200 and bc["final_mse"] < 0.5 * bc["initial_mse"]
+
+
+def test_critic_warmup_leaves_the_actor_untouched(tmp_path: Path) -> None:
+    import torch
+    from stable_baselines3 import PPO
+
+    from policies.train import CriticWarmup, make_vec_env
+
+    cfg = TrainConfig(fleets="quad:2", net_arch=[16])
+    model = PPO("MlpPolicy", make_vec_env(cfg), n_steps=32, batch_size=32, n_epochs=2,
+                policy_kwargs={"net_arch": [16]}, device="cpu", seed=0)
+    before = [p.detach().clone() for p in model.policy.action_net.parameters()]
+    critic = [p.detach().clone() for p in model.policy.value_net.parameters()]
+    model.learn(64, callback=CriticWarmup(3))
+    assert all(torch.equal(a, b) for a, b in zip(before, model.policy.action_net.parameters(),
+                                                  strict=True))
+    assert not all(torch.equal(a, b) for a, b in zip(critic,
+                                                      model.policy.value_net.parameters(),
+                                                      strict=True))
+
+
 def test_fleet_spec_errors_name_the_bad_part() -> None:
     assert parse_fleets("quad:3, nano:2") == [("quad", 3), ("nano", 2)]
     with pytest.raises(ValueError, match="'heli:2'"):
