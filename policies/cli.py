@@ -106,11 +106,20 @@ def add_bench_subcommands(kinds: argparse._SubParsersAction) -> None:  # type: i
 def _train_controller(args: argparse.Namespace) -> int:
     import logging
 
-    from policies.train import TrainConfig, command_line, parse_fleets, train
+    from policies.train import TrainConfig, command_line, export_checkpoint, parse_fleets, train
 
     logging.basicConfig(
         level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s"
     )
+    if args.export:
+        try:
+            meta = export_checkpoint(Path(args.export), ship=args.ship, command=command_line())
+        except FileNotFoundError as exc:
+            print(f"swarmlink train controller: error: {exc}", file=sys.stderr)
+            return 2
+        shipped = " and shipped it as the default policy" if args.ship else ""
+        print(f"exported {meta['steps']} steps from {args.export}{shipped}")
+        return 0
     try:
         parse_fleets(args.fleets)
     except ValueError as exc:
@@ -132,6 +141,8 @@ def _train_controller(args: argparse.Namespace) -> int:
         threads=args.threads,
         checkpoint_every=args.checkpoint_every,
         eval_every=args.eval_every,
+        bc_steps=args.bc_steps,
+        critic_warmup_rollouts=args.critic_warmup,
     )
     run_dir = Path(args.resume) if args.resume else Path(args.out)
     try:
@@ -186,7 +197,24 @@ def add_train_subcommands(kinds: argparse._SubParsersAction) -> None:  # type: i
         default=None,
         help="wall-clock budget; training stops there and exports what it has",
     )
-    p.add_argument("--threads", type=int, default=2, help="torch threads")
+    p.add_argument(
+        "--threads",
+        type=int,
+        default=1,
+        help="torch threads (more than one thrashes when the cores are shared)",
+    )
+    p.add_argument(
+        "--bc-steps",
+        type=int,
+        default=0,
+        help="vehicle-steps of ORCA demonstrations to clone the actor from before PPO",
+    )
+    p.add_argument(
+        "--critic-warmup",
+        type=int,
+        default=0,
+        help="rollouts after cloning that train only the critic",
+    )
     p.add_argument("--checkpoint-every", type=int, default=100_000)
     p.add_argument("--eval-every", type=int, default=200_000)
     p.add_argument(
@@ -202,6 +230,13 @@ def add_train_subcommands(kinds: argparse._SubParsersAction) -> None:  # type: i
         "--ship",
         action="store_true",
         help="copy the trained policy to policies/trained/ (the server's default)",
+    )
+    p.add_argument(
+        "--export",
+        metavar="RUN_DIR",
+        default=None,
+        help="train nothing: export RUN_DIR's latest checkpoint as a policy (with --ship, "
+        "as the default)",
     )
     p.set_defaults(func=_train_controller)
 
