@@ -6,8 +6,13 @@ except ``reference``, the yardstick, which gets ``reference_limits``. Gaps
 are measured on the positive score ``S = U + alpha + beta`` (in [0, 1], see
 :mod:`missions.metrics`): ``gap_ref`` against the reference's plan,
 ``gap_best`` against the best plan any method found for that instance.
-Completion is reported absolute and relative to the most tasks any method
-completed (the reference's maximum, proven where ``max_done_proven``).
+Completion is reported absolute, relative to the most tasks any method
+completed (the reference's maximum, proven where ``max_done_proven``) and as
+``short``, the tasks short of that maximum; methods rank lexicographically,
+``short`` first, then the gap. ``gap_bound`` is the gap to the reference's
+proven upper bound on ``S`` (only on instances where the reference proved
+the maximum completion and reached it). The reference is hinted by the
+``game`` equilibria up to 20 tasks and by a short ``lns`` search above.
 
 An optional section (``--long-budgets``, off by default) gives ``routing``
 and ``lns`` the same longer budgets (:data:`LONG_BUDGETS`) on a few seeds and
@@ -73,11 +78,17 @@ def run_instance(scale: str, seed: int, methods: list[str], limit_s: float,
     best = max(rows, key=lambda r: (r["tasks_done"], r["utility"]))
     ref = next((r for r in rows if r["method"] == "reference"), None)
     max_done = max(r["tasks_done"] for r in rows)
+    bound = None
+    if ref is not None and "utility_bound" in ref["info"] and ref["tasks_done"] == max_done:
+        bound = ref["info"]["utility_bound"] + WEIGHTS.alpha + WEIGHTS.beta
     for r in rows:
         r["completion_rel"] = r["tasks_done"] / max_done if max_done else 1.0
+        r["short"] = max_done - r["tasks_done"]
         r["gap_best"] = 100 * (_score(best) - _score(r)) / _score(best)
         if ref is not None:
             r["gap_ref"] = 100 * (_score(ref) - _score(r)) / _score(ref)
+        if bound is not None:
+            r["gap_bound"] = 100 * (bound - _score(r)) / bound
     return rows
 
 
@@ -90,7 +101,7 @@ def summarise(rows: list[dict[str, Any]]) -> dict[str, dict[str, dict[str, float
             if not group:
                 continue
             stats: dict[str, float] = {"runs": len(group)}
-            for key in (*KEYS, "completion_rel", "gap_ref", "gap_best"):
+            for key in (*KEYS, "completion_rel", "short", "gap_ref", "gap_best", "gap_bound"):
                 values = [float(r[key]) for r in group if key in r]
                 if values:
                     stats[key] = statistics.fmean(values)

@@ -18,8 +18,9 @@ import matplotlib.pyplot as plt  # noqa: E402
 COLUMNS = (("matching_degree", "matching", 3), ("total_distance_m", "range [m]", 1),
            ("makespan_s", "makespan [s]", 1), ("total_time_s", "total time [s]", 1),
            ("completion_rate", "completion", 3), ("completion_rel", "compl./max", 3),
-           ("wall_time_s", "wall [s]", 2), ("gap_ref", "gap ref [%]", 2),
-           ("gap_best", "gap best [%]", 2))
+           ("short", "short of max", 2), ("wall_time_s", "wall [s]", 2),
+           ("gap_ref", "gap ref [%]", 2), ("gap_best", "gap best [%]", 2),
+           ("gap_bound", "gap bound [%]", 2))
 
 
 def _cell(stats: Mapping[str, float], key: str, digits: int) -> str:
@@ -56,8 +57,8 @@ def reference_table(rows: list[dict[str, Any]]) -> str:
         return ""
     lines = ["### reference (CP-SAT): proofs and solve times", "",
              "| scale | runs | optimum proven | max done proven | wall mean [s] "
-             "| wall max [s] | wall mean, proven runs [s] | bound gap mean [%] |",
-             "|---|---|---|---|---|---|---|---|"]
+             "| wall max [s] | wall mean, proven runs [s] | bound gap mean [%] | hinted by |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for scale in dict.fromkeys(r["scale"] for r in ref):
         group = [r for r in ref if r["scale"] == scale]
         info = [r.get("info", {}) for r in group]
@@ -71,7 +72,8 @@ def reference_table(rows: list[dict[str, Any]]) -> str:
             f"| {scale} | {len(group)} | {len(proven)}/{len(group)} "
             f"| {sum(bool(i.get('max_done_proven')) for i in info)}/{len(group)} "
             f"| {statistics.fmean(walls):.2f} | {max(walls):.2f} "
-            f"| {proven_wall:.2f} | {statistics.fmean(gaps) if gaps else math.nan:.2f} |")
+            f"| {proven_wall:.2f} | {statistics.fmean(gaps) if gaps else math.nan:.2f} "
+            f"| {', '.join(sorted({str(i.get('hint', '-')) for i in info}))} |")
     return "\n".join(lines) + "\n"
 
 

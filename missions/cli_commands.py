@@ -1,9 +1,10 @@
 """Command-line subcommands of the missions package (the presentation layer).
 
 ``add_subcommands(subparsers)`` adds ``allocators`` and ``allocate`` to any
-argparse program and ``add_bench_subcommands(kinds)`` adds ``allocation`` to
-its ``bench`` group; each parser's ``func`` takes the parsed arguments and
-returns an exit code.
+argparse program, ``add_bench_subcommands(kinds)`` adds ``allocation`` and
+``convergence`` to its ``bench`` group and ``add_train_subcommands(kinds)``
+adds ``allocator`` to its ``train`` group; each parser's ``func`` takes the
+parsed arguments and returns an exit code.
 """
 
 from __future__ import annotations
@@ -23,9 +24,18 @@ def cmd_allocators() -> str:
     return "\n".join(allocator_names())
 
 
-def cmd_allocate(path: Path, method: str, seed: int = 0, time_limit_s: float | None = None) -> str:
-    """The plan for the mission in ``path`` as JSON (routes with times, and metrics)."""
-    plan = allocate(load_mission(path), method, seed=seed, time_limit_s=time_limit_s)
+def cmd_allocate(path: Path, method: str, seed: int = 0, time_limit_s: float | None = None,
+                 iterations: int | None = None) -> str:
+    """The plan for the mission in ``path`` as JSON (routes with times, and metrics).
+
+    Tasks the plan leaves undone are also written to stderr with their reasons.
+    """
+    plan = allocate(load_mission(path), method, seed=seed, time_limit_s=time_limit_s,
+                    iterations=iterations)
+    if plan.undone:
+        listed = ", ".join(f"{t} ({why})" for t, why in plan.undone.items())
+        print(f"warning: {len(plan.undone)} of {int(plan.metrics['tasks_total'])} tasks "
+              f"left undone: {listed}", file=sys.stderr)
     return plan.model_dump_json(indent=2)
 
 
@@ -36,7 +46,8 @@ def _allocators(args: argparse.Namespace) -> int:
 
 def _allocate(args: argparse.Namespace) -> int:
     try:
-        print(cmd_allocate(Path(args.mission), args.method, args.seed, args.time_limit))
+        print(cmd_allocate(Path(args.mission), args.method, args.seed, args.time_limit,
+                           args.iterations))
     except (KeyError, ValueError, OSError) as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
@@ -90,12 +101,28 @@ def add_subcommands(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("mission", help="path of a mission JSON file")
     p.add_argument("--method", default="lns", help="allocator name (see `allocators`)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--time-limit", type=float, default=None, help="wall-clock budget [s]")
+    p.add_argument("--time-limit", type=float, default=None,
+                   help="wall-clock budget [s], positive and finite")
+    p.add_argument("--iterations", type=int, default=None,
+                   help="iteration budget of a search method: same seed, same plan anywhere")
     p.set_defaults(func=_allocate)
 
 
+def _convergence(args: argparse.Namespace) -> int:
+    from missions.convergence import run_convergence
+
+    argv = sys.argv[1:3] == ["bench", "convergence"] and sys.argv[1:]
+    command = shlex.join(["swarmlink", *argv]) if argv else shlex.join([
+        "swarmlink", "bench", "convergence", "--out", str(args.out), "--seeds", str(args.seeds),
+        "--episodes", str(args.episodes), "--scale", args.scale])
+    run_convergence(Path(args.out), seeds=args.seeds, episodes=args.episodes, scale=args.scale,
+                    command=command)
+    print((Path(args.out) / "convergence.md").read_text())
+    return 0
+
+
 def add_bench_subcommands(kinds: argparse._SubParsersAction) -> None:
-    """Register ``allocation`` under the program's ``bench`` group."""
+    """Register ``allocation`` and ``convergence`` under the program's ``bench`` group."""
     p = kinds.add_parser("allocation", help="every allocator on the paper's scales")
     p.add_argument("--out", default="benchmarks/allocation")
     p.add_argument("--seeds", type=int, default=10)
@@ -111,6 +138,56 @@ def add_bench_subcommands(kinds: argparse._SubParsersAction) -> None:
                         "5 and 30 s on medium, 30 s on large; writes long_budgets.md/.json)")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=_bench)
+    p = kinds.add_parser("convergence",
+                         help="drl and gmp_drl training curves on one scale (the paper's study)")
+    p.add_argument("--out", default="benchmarks/allocation")
+    p.add_argument("--seeds", type=int, default=5)
+    p.add_argument("--episodes", type=int, default=2000)
+    p.add_argument("--scale", default="large")
+    p.set_defaults(func=_convergence)
+
+
+def _train(args: argparse.Namespace) -> int:
+    from missions.allocators.dqn_train import TrainConfig
+    from missions.training import METHODS, train_allocator
+
+    try:
+        config = TrainConfig(episodes=args.episodes, seed=args.seed, priors=METHODS[args.method])
+    except ValueError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    argv = sys.argv[1:3] == ["train", "allocator"] and sys.argv[1:]
+    command = shlex.join(["swarmlink", *argv]) if argv else train_command(args)
+    meta = train_allocator(args.method, Path(args.out), config, args.scales,
+                           args.instances, args.first_seed, command=command)
+    print(json.dumps({"out": args.out, "method": args.method, **meta["figures"]}, indent=1))
+    return 0
+
+
+def train_command(args: argparse.Namespace) -> str:
+    """The canonical ``swarmlink train allocator`` command for these options."""
+    return shlex.join([
+        "swarmlink", "train", "allocator", "--method", args.method, "--episodes",
+        str(args.episodes), "--seed", str(args.seed), "--scales", *args.scales,
+        "--instances", str(args.instances), "--first-seed", str(args.first_seed),
+        "--out", str(args.out)])
+
+
+def add_train_subcommands(kinds: argparse._SubParsersAction) -> None:
+    """Register ``allocator`` under the program's ``train`` group."""
+    from missions.training import FIRST_SEED, METHODS
+
+    p = kinds.add_parser("allocator", help="train the weights of a learned allocator")
+    p.add_argument("--method", choices=list(METHODS), default="gmp_drl")
+    p.add_argument("--episodes", type=int, default=2000)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--scales", nargs="+", default=["small", "medium", "large"])
+    p.add_argument("--instances", type=int, default=8, help="training missions per scale")
+    p.add_argument("--first-seed", type=int, default=FIRST_SEED,
+                   help="scenario seed of the first training mission")
+    p.add_argument("--out", default="missions/trained",
+                   help="directory for <method>.pt and <method>.json")
+    p.set_defaults(func=_train)
 
 
 def build_parser(prog: str = "missions") -> argparse.ArgumentParser:
@@ -120,6 +197,8 @@ def build_parser(prog: str = "missions") -> argparse.ArgumentParser:
     add_subcommands(commands)
     bench = commands.add_parser("bench", help="benchmarks")
     add_bench_subcommands(bench.add_subparsers(dest="bench_kind", required=True))
+    train = commands.add_parser("train", help="training")
+    add_train_subcommands(train.add_subparsers(dest="train_kind", required=True))
     return parser
 
 

@@ -26,7 +26,9 @@ SystemId = Annotated[int, Field(ge=1, le=250, description="MAVLink system id of 
 
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    """No unknown fields, immutable, and every number finite (NaN and inf are refused)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
 class Vehicle(_Strict):

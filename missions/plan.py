@@ -56,6 +56,10 @@ class Plan(BaseModel):
     routes: list[VehicleRoute]
     unassigned: list[str] = Field(default_factory=list)
     unscheduled: list[str] = Field(default_factory=list)
+    undone: dict[str, str] = Field(
+        default_factory=dict,
+        description="Task id -> why it is not done (see missions.undone); empty when all are.",
+    )
     wall_time_s: float = 0.0
     metrics: dict[str, float | bool] = Field(default_factory=dict)
     info: dict[str, float | int | str | bool] = Field(

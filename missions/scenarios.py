@@ -35,8 +35,12 @@ from missions.model import Mission, Position, Target, Task, Vehicle, distance
 ALTITUDE_M = 10.0
 """Altitude of targets and vehicle starts [m, ENU z]."""
 
-SCALES: dict[str, tuple[int, int]] = {"small": (5, 5), "medium": (10, 10), "large": (20, 20)}
-"""Scale name -> (vehicles, targets); three tasks per target."""
+SCALES: dict[str, tuple[int, int]] = {
+    "small": (5, 5), "medium": (10, 10), "large": (20, 20),
+    "40x40": (40, 40), "80x80": (80, 80), "200x200": (200, 200),
+}
+"""Scale name -> (vehicles, targets); three tasks per target. The first three are the
+paper's; the others are the benchmark's scale study."""
 
 CHAIN = (("recon", "task_time"), ("strike", "ammo"), ("assess", "task_time"))
 """Task kinds of every target in order, with the resource each uses."""
@@ -47,13 +51,30 @@ SLACK = 1.3
 
 def paper_scenario(scale: str, seed: int, size_m: float = 100.0) -> Mission:
     """A heterogeneous recon/strike/assess mission at one of :data:`SCALES`."""
+    if scale not in SCALES:
+        raise ValueError(f"unknown scale {scale!r}; known: {', '.join(SCALES)}")
     n_vehicles, n_targets = SCALES[scale]
-    rng = random.Random(f"{scale}-{seed}")
+    return _heterogeneous(f"{scale}-seed{seed}", random.Random(f"{scale}-{seed}"),
+                          n_vehicles, n_targets, size_m)
+
+
+def sized_scenario(n_vehicles: int, n_targets: int, seed: int, size_m: float = 100.0) -> Mission:
+    """A heterogeneous mission like :func:`paper_scenario` with any fleet and target count."""
+    if n_vehicles < 3 or n_targets < 1:
+        raise ValueError("a heterogeneous mission needs >= 3 vehicles (one per role) "
+                         "and >= 1 target")
+    rng = random.Random(f"{n_vehicles}x{n_targets}-{seed}")
+    return _heterogeneous(f"{n_vehicles}x{n_targets}-seed{seed}", rng, n_vehicles, n_targets,
+                          size_m)
+
+
+def _heterogeneous(name: str, rng: random.Random, n_vehicles: int, n_targets: int,
+                   size_m: float) -> Mission:
     targets = [_target(rng, f"T{k + 1}", size_m) for k in range(n_targets)]
     roles = _roles(n_vehicles)
     vehicles = [_vehicle(rng, i + 1, role, roles.count(role), targets, size_m)
                 for i, role in enumerate(roles)]
-    return Mission(name=f"{scale}-seed{seed}", vehicles=vehicles, targets=targets,
+    return Mission(name=name, vehicles=vehicles, targets=targets,
                    hold_s=1.0, takeoff_alt_m=ALTITUDE_M)
 
 

@@ -8,21 +8,31 @@ scheduled, scored :class:`Plan`::
     plan = allocate(mission, "hungarian", seed=0)
 
 ``time_limit_s`` is a wall-clock budget [s] (``None``: the method's default);
-methods that search stop when it is spent. The server, the command line and
-the benchmark all list methods with :func:`allocator_names` and run them with
-:func:`allocate`.
+methods that search stop when it is spent. Search methods also take
+``iterations``, a budget of iterations with which the same seed gives the same
+plan on any machine (see :mod:`missions.allocators.budget`); asking it of a
+method without one is an error. The server, the command line and the
+benchmark all list methods with :func:`allocator_names` and run them with
+:func:`allocate`. Every plan says which tasks it leaves undone and why
+(``Plan.undone``, :mod:`missions.undone`).
 """
 
 from __future__ import annotations
 
+import inspect
+import logging
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Protocol
 
+from missions.allocators.budget import check_limits
 from missions.metrics import score
 from missions.model import Mission
 from missions.plan import Assignment, Plan, schedule
+from missions.undone import undone_reasons
+
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -43,8 +53,10 @@ _REGISTRY: dict[str, AllocatorFn] = {}
 
 _BUILTIN = (
     "sequential", "hungarian", "random_assign", "round_robin", "ga", "pso", "mopso", "game",
-    "reference", "lns", "routing", "mtsp",
+    "reference", "lns", "routing", "mtsp", "drl",
 )
+ITERATIVE: set[str] = set()
+"""Methods that take an iteration budget (their function has an ``iterations`` parameter)."""
 """Modules of the built-in allocators, imported (and so registered) on first use."""
 
 
@@ -55,6 +67,8 @@ def register(name: str) -> Callable[[AllocatorFn], AllocatorFn]:
         if name in _REGISTRY:
             raise ValueError(f"allocator {name!r} registered twice")
         _REGISTRY[name] = fn
+        if "iterations" in inspect.signature(fn).parameters:
+            ITERATIVE.add(name)
         return fn
 
     return decorate
@@ -67,17 +81,25 @@ def allocator_names() -> list[str]:
 
 
 def allocate(
-    mission: Mission, method: str, *, seed: int = 0, time_limit_s: float | None = None
+    mission: Mission, method: str, *, seed: int = 0, time_limit_s: float | None = None,
+    iterations: int | None = None,
 ) -> Plan:
     """Run allocator ``method`` on ``mission`` and return the scheduled, scored plan."""
     _load_builtin()
     if method not in _REGISTRY:
         raise KeyError(f"unknown allocator {method!r}; known: {', '.join(_REGISTRY)}")
+    check_limits(time_limit_s, iterations)
+    extra: dict[str, int] = {}
+    if iterations is not None:
+        if method not in ITERATIVE:
+            raise ValueError(f"allocator {method!r} takes no iteration budget; those that do: "
+                             f"{', '.join(sorted(ITERATIVE))}")
+        extra["iterations"] = iterations
     missing = [v.id for v in mission.vehicles if v.position is None]
     if missing:
         raise ValueError(f"vehicles {missing} have no start position to plan from")
     started = time.perf_counter()
-    result = _REGISTRY[method](mission, seed=seed, time_limit_s=time_limit_s)
+    result = _REGISTRY[method](mission, seed=seed, time_limit_s=time_limit_s, **extra)
     wall = time.perf_counter() - started
     if not isinstance(result, Allocation):
         result = Allocation(result)
@@ -85,7 +107,18 @@ def allocate(
     plan.wall_time_s = wall
     plan.info = dict(result.info)
     plan.metrics = score(mission, plan)
+    plan.undone = undone_reasons(mission, plan)
+    if plan.undone:
+        log.info("%s leaves %d of %d tasks undone: %s", method, len(plan.undone),
+                    int(plan.metrics["tasks_total"]), _summarise(plan.undone))
     return plan
+
+
+def _summarise(undone: dict[str, str]) -> str:
+    counts: dict[str, int] = {}
+    for reason in undone.values():
+        counts[reason] = counts.get(reason, 0) + 1
+    return ", ".join(f"{n} {reason}" for reason, n in counts.items())
 
 
 def _load_builtin() -> None:

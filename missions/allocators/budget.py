@@ -1,18 +1,44 @@
-"""Wall-clock budgets for the search-based allocators."""
+"""Budgets for the search-based allocators: wall-clock time and, optionally, iterations.
+
+A wall-clock budget makes a search's result depend on the machine's speed. An
+iteration budget does not: every search checks :meth:`Deadline.expired` once
+per iteration of its loops, and with ``iterations`` set the budget is spent
+after that many checks, so the same seed gives the same plan on any machine.
+Given alone, an iteration budget lifts the wall-clock default; given with a
+time limit, whichever is spent first stops the search (then determinism holds
+only while the iteration budget binds first).
+"""
 
 from __future__ import annotations
 
+import math
 import time
 
 DEFAULT_LIMIT_S = 5.0
 """Budget [s] when the caller gives none."""
 
 
-class Deadline:
-    """A wall-clock deadline: ``Deadline(2.0).expired()`` after two seconds."""
+def check_limits(time_limit_s: float | None, iterations: int | None) -> None:
+    """Refuse a budget that is not a positive finite time or a positive iteration count."""
+    if time_limit_s is not None and not (math.isfinite(time_limit_s) and time_limit_s > 0):
+        raise ValueError(f"time limit must be a positive finite number of seconds, "
+                         f"got {time_limit_s!r}")
+    if iterations is not None and (isinstance(iterations, bool) or not isinstance(
+            iterations, int) or iterations < 1):
+        raise ValueError(f"iteration budget must be a positive integer, got {iterations!r}")
 
-    def __init__(self, time_limit_s: float | None, default_s: float = DEFAULT_LIMIT_S) -> None:
-        self.limit_s = default_s if time_limit_s is None else max(0.0, time_limit_s)
+
+class Deadline:
+    """A budget: ``Deadline(2.0).expired()`` after two seconds (see the module docstring)."""
+
+    def __init__(self, time_limit_s: float | None, default_s: float = DEFAULT_LIMIT_S,
+                 iterations: int | None = None) -> None:
+        if time_limit_s is None:
+            self.limit_s = math.inf if iterations is not None else default_s
+        else:
+            self.limit_s = max(0.0, time_limit_s)
+        self.iterations = iterations
+        self.checks = 0
         self.started = time.perf_counter()
 
     def elapsed(self) -> float:
@@ -20,9 +46,54 @@ class Deadline:
         return time.perf_counter() - self.started
 
     def left(self) -> float:
-        """Seconds left, never negative [s]."""
+        """Seconds left, never negative [s] (``inf`` under an iteration budget alone)."""
         return max(0.0, self.limit_s - self.elapsed())
 
+    def iterations_left(self) -> int | None:
+        """Checks left under the iteration budget (``None``: no iteration budget)."""
+        return None if self.iterations is None else max(0, self.iterations - self.checks)
+
     def expired(self) -> bool:
-        """Whether the budget is spent."""
+        """Whether the budget is spent; counts one iteration."""
+        if self.iterations is not None:
+            if self.checks >= self.iterations:
+                return True
+            self.checks += 1
         return self.elapsed() >= self.limit_s
+
+    def progress(self) -> float:
+        """Share of the budget used, in [0, 1] (by iterations where they are the budget)."""
+        if self.iterations is not None:
+            by_count = self.checks / self.iterations
+            if not math.isfinite(self.limit_s):
+                return min(1.0, by_count)
+            return min(1.0, max(by_count, self.elapsed() / max(self.limit_s, 1e-9)))
+        return min(1.0, self.elapsed() / max(self.limit_s, 1e-9))
+
+    def share(self, fraction: float) -> Deadline:
+        """A sub-budget: ``fraction`` of the time and of the iterations left."""
+        left = self.iterations_left()
+        time_s = None if not math.isfinite(self.limit_s) else fraction * self.left()
+        count = None if left is None else max(1, int(fraction * left))
+        return self._new(time_s, count)
+
+    def part(self, fraction: float) -> Deadline:
+        """A fresh budget of ``fraction`` of this one's total time and iterations."""
+        time_s = None if not math.isfinite(self.limit_s) else fraction * self.limit_s
+        count = None if self.iterations is None else max(1, int(fraction * self.iterations))
+        return self._new(time_s, count)
+
+    def fresh(self) -> Deadline:
+        """A budget of the same size as this one, starting now."""
+        return self.part(1.0)
+
+    def _new(self, time_s: float | None, count: int | None) -> Deadline:
+        sub = Deadline(time_s, iterations=count)
+        if time_s is None and count is None:
+            sub.limit_s = math.inf
+        return sub
+
+    def consume(self, other: Deadline) -> None:
+        """Count the iterations a sub-budget used against this one."""
+        if self.iterations is not None:
+            self.checks = min(self.iterations, self.checks + other.checks)

@@ -35,9 +35,11 @@ def fitness(problem: Problem, genome: Genome) -> tuple[int, float]:
 
 
 @register("ga")
-def genetic(mission: Mission, *, seed: int = 0, time_limit_s: float | None = None) -> Allocation:
-    """Evolve random keys for 100 generations or until the budget is spent."""
-    rng, deadline, problem = random.Random(seed), Deadline(time_limit_s), Problem(mission)
+def genetic(mission: Mission, *, seed: int = 0, time_limit_s: float | None = None,
+            iterations: int | None = None) -> Allocation:
+    """Evolve random keys for 100 generations or until the budget (one per generation) is spent."""
+    rng, problem = random.Random(seed), Problem(mission)
+    deadline = Deadline(time_limit_s, iterations=iterations)
     size = 2 * problem.n
     population = [[rng.random() for _ in range(size)] for _ in range(POPULATION)]
     scored = sorted(((fitness(problem, g), g) for g in population), reverse=True)

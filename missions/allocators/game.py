@@ -41,6 +41,8 @@ def best_response(
         order = list(range(problem.n))
         rng.shuffle(order)
         for j in order:
+            if deadline.expired():
+                break
             if j in placed:
                 i, pos = remove(routes, j)
                 move = best_insertion(problem, routes, j, "utility", top_k)
@@ -66,17 +68,23 @@ def equilibria(
     """The equilibria reached from ``S_M*``, ``S_L*`` and ``S_T*``, best first."""
     out = []
     for prior in PRIORS:
-        routes = construct(problem, prior)
+        build = deadline.share(1 / 3)
+        routes = construct(problem, prior, build)
+        deadline.consume(build)
         out.append((best_response(problem, routes, rng, deadline), routes))
     out.sort(key=lambda er: er[0].key, reverse=True)
     return out
 
 
 @register("game")
-def game(mission: Mission, *, seed: int = 0, time_limit_s: float | None = None) -> Allocation:
-    """Best equilibrium of the potential game from the three single-objective priors."""
+def game(mission: Mission, *, seed: int = 0, time_limit_s: float | None = None,
+         iterations: int | None = None) -> Allocation:
+    """Best equilibrium of the potential game from the three single-objective priors.
+
+    An iteration is one sweep of best responses over all players.
+    """
     problem = Problem(mission)
-    found = equilibria(problem, random.Random(seed), Deadline(time_limit_s))
+    found = equilibria(problem, random.Random(seed), Deadline(time_limit_s, iterations=iterations))
     best, routes = found[0]
     log.debug("game equilibria: %s", [e.key for e, _ in found])
     return Allocation(problem.to_assignment(routes), {"equilibria": len(found)})

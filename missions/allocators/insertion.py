@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import random
 
+from missions.allocators.budget import Deadline
 from missions.evaluate import Evaluation, Problem, Routes
 
 Move = tuple[tuple[float, ...], int, int, Evaluation]
@@ -83,24 +84,46 @@ def remove(routes: Routes, j: int) -> tuple[int, int]:
     raise ValueError(f"task {j} is in no route")
 
 
-def construct(problem: Problem, name: str) -> Routes:
-    """Greedy construction: chain level by level, the best insertion over all tasks first."""
+def construct(problem: Problem, name: str, deadline: Deadline | None = None) -> Routes:
+    """Greedy construction: chain level by level, the best insertion over all tasks first.
+
+    When ``deadline`` expires part-way, the rest is appended cheaply (:func:`append_rest`),
+    so a construction never outlives its budget by more than one insertion.
+    """
     routes: Routes = [[] for _ in range(problem.n_vehicles)]
     depth = max(s.order for s in problem.specs) + 1
     for level in range(depth):
         pending = [s.index for s in problem.specs if s.order == level]
-        fill(problem, routes, pending, name)
+        fill(problem, routes, pending, name, deadline=deadline)
     return routes
+
+
+def append_rest(problem: Problem, routes: Routes, pending: list[int], name: str) -> None:
+    """Append each pending task (in order) to the vehicle it costs least, by the estimate.
+
+    Appending in chain-level order never creates a waiting cycle, so only range
+    and resources are checked; no exact evaluation is needed.
+    """
+    placed = {j for r in routes for j in r}
+    for j in pending:
+        if problem.pred[j] >= 0 and problem.pred[j] not in placed:
+            continue
+        ends = [(c, i) for c, i, pos in candidates(problem, routes, j) if pos == len(routes[i])]
+        if ends:
+            cost, i = min(ends)
+            routes[i].append(j)
+            placed.add(j)
 
 
 def fill(
     problem: Problem, routes: Routes, pending: list[int], name: str,
-    rng: random.Random | None = None,
+    rng: random.Random | None = None, deadline: Deadline | None = None,
 ) -> None:
     """Insert ``pending`` tasks greedily, dropping what fits nowhere.
 
     Without ``rng`` the best move over all pending tasks goes first; with it,
     tasks go in random order, each to its best slot (cheaper and more varied).
+    Once ``deadline`` has expired the rest is appended cheaply (:func:`append_rest`).
     """
     placed = {j for r in routes for j in r}
     pending = [j for j in pending if problem.pred[j] < 0 or problem.pred[j] in placed]
@@ -112,6 +135,9 @@ def fill(
                 routes[move[1]].insert(move[2], j)
         return
     while pending:
+        if deadline is not None and deadline.expired():
+            append_rest(problem, routes, pending, name)
+            return
         moves = [(m, j) for j in pending if (m := best_insertion(problem, routes, j, name))]
         if not moves:
             return

@@ -20,7 +20,7 @@
    The best is polished by best-response moves. The search takes 85% of the
    budget (30% up to 20 tasks).
 3. The rest of the budget goes to the exact model of
-   :mod:`missions.allocators.reference`, hinted with the best plan; its answer
+   :mod:`missions.allocators.exact`, hinted with the best plan; its answer
    is kept only if it ranks higher (so the search result is never lost). On
    small instances this phase proves the optimum.
 """
@@ -32,9 +32,9 @@ import random
 
 from missions.allocators import Allocation, register
 from missions.allocators.budget import Deadline
+from missions.allocators.exact import solve
 from missions.allocators.game import best_response, equilibria
 from missions.allocators.insertion import best_insertion, candidates, fill, remove
-from missions.allocators.reference import solve
 from missions.evaluate import Evaluation, Problem, Routes
 from missions.model import Mission
 
@@ -238,7 +238,7 @@ def anneal(problem: Problem, start: Routes, rng: random.Random, deadline: Deadli
                 e = recreate_chains(problem, trial, rng)
             else:
                 e = recreate(problem, trial, rng)
-        progress = min(1.0, deadline.elapsed() / max(deadline.limit_s, 1e-9))
+        progress = deadline.progress()
         temperature = t_start * (T_END / t_start) ** progress
         if e.key > current.key or (e.n_done == current.n_done and rng.random() < math.exp(
                 (e.utility - current.utility) / temperature)):
@@ -248,34 +248,54 @@ def anneal(problem: Problem, start: Routes, rng: random.Random, deadline: Deadli
     return best, best_routes
 
 
-def search(problem: Problem, rng: random.Random, deadline: Deadline) -> tuple[Evaluation, Routes]:
-    """Anneal from each of the game's equilibria, then go on from the best one found.
+def search(problem: Problem, rng: random.Random, deadline: Deadline,
+           starts: list[Routes] | None = None) -> tuple[Evaluation, Routes]:
+    """Anneal from each start (default: the game's equilibria), then go on from the best.
 
-    Each equilibrium gets ``START_SHARE`` of the budget (different starts
-    escape different basins); the rest continues from the best plan, cooler.
+    Each start gets ``START_SHARE`` of the budget (different starts escape
+    different basins); the rest continues from the best plan, cooler.
     """
-    seeds = equilibria(problem, rng, deadline)
+    if starts is None:
+        starts = [routes for _, routes in equilibria(problem, rng, deadline)]
     results = []
-    per_start = START_SHARE * deadline.left()
-    for _, routes in seeds:
-        results.append(anneal(problem, routes, rng, Deadline(per_start)))
+    per_start = deadline.share(START_SHARE)
+    for routes in starts:
+        start = per_start.fresh()
+        results.append(anneal(problem, routes, rng, start))
+        deadline.consume(start)
     best, best_routes = max(results, key=lambda er: er[0].key)
     if not deadline.expired():
-        best, best_routes = anneal(problem, best_routes, rng,
-                                   Deadline(0.95 * deadline.left()), T_START / 10)
-    polished = best_response(problem, best_routes, rng, Deadline(0.05 * deadline.limit_s))
+        rest = deadline.share(0.95)
+        best, best_routes = anneal(problem, best_routes, rng, rest, T_START / 10)
+        deadline.consume(rest)
+    polished = best_response(problem, best_routes, rng, deadline.part(0.05))
     return polished, best_routes
 
 
 @register("lns")
-def lns(mission: Mission, *, seed: int = 0, time_limit_s: float | None = None) -> Allocation:
-    """Game-seeded LNS, then a hinted exact polish (see the module docstring)."""
-    total = Deadline(time_limit_s, default_s=5.0)
-    problem, rng = Problem(mission), random.Random(seed)
-    share = 0.3 if problem.n <= SMALL_TASKS else 0.85
-    best, routes = search(problem, rng, Deadline(share * total.limit_s))
+def lns(mission: Mission, *, seed: int = 0, time_limit_s: float | None = None,
+        iterations: int | None = None) -> Allocation:
+    """Game-seeded LNS, then a hinted exact polish (see the module docstring).
+
+    Under an iteration budget (one per annealing move or best-response sweep)
+    the whole budget goes to the search and the time-bound exact phase is
+    skipped, so the plan depends on the seed only.
+    """
+    return improve(Problem(mission), None, seed, time_limit_s, iterations)
+
+
+def improve(problem: Problem, starts: list[Routes] | None, seed: int = 0,
+            time_limit_s: float | None = None, iterations: int | None = None) -> Allocation:
+    """The search from ``starts`` (default: the game's equilibria), then the exact polish."""
+    mission = problem.mission
+    total = Deadline(time_limit_s, default_s=5.0, iterations=iterations)
+    rng = random.Random(seed)
+    share = 1.0 if iterations is not None else 0.3 if problem.n <= SMALL_TASKS else 0.85
+    best, routes = search(problem, rng, total.part(share), starts)
     info: dict[str, float | int | str | bool] = {"search_utility": best.utility}
-    if total.left() > 0.05:
+    if iterations is not None:
+        info["exact_status"] = "skipped (iteration budget)"
+    elif total.left() > 0.05:
         exact, solver_info = solve(mission, total, seed, hint=routes)
         candidate = problem.evaluate(exact)
         info["exact_status"] = str(solver_info.get("status", "none"))

@@ -41,10 +41,12 @@ def dominates(a: tuple[float, ...], b: tuple[float, ...]) -> bool:
 
 
 def pareto_archive(
-    mission: Mission, *, seed: int = 0, time_limit_s: float | None = None
+    mission: Mission, *, seed: int = 0, time_limit_s: float | None = None,
+    iterations: int | None = None,
 ) -> tuple[Problem, list[Member]]:
     """Run HS-MOPSO; the final archive as (objectives, keys, evaluation) triples."""
-    rng, deadline, problem = random.Random(seed), Deadline(time_limit_s), Problem(mission)
+    rng, problem = random.Random(seed), Problem(mission)
+    deadline = Deadline(time_limit_s, iterations=iterations)
     pool = swarm(problem, rng, 2 * POPULATION)
     scored = [(objectives(problem, p.x)[0], p) for p in pool]
     scored.sort(key=lambda s: (s[0][0], sum(dominates(o, s[0]) for o, _ in scored)))
@@ -65,9 +67,11 @@ def pareto_archive(
 
 
 @register("mopso")
-def mopso(mission: Mission, *, seed: int = 0, time_limit_s: float | None = None) -> Allocation:
+def mopso(mission: Mission, *, seed: int = 0, time_limit_s: float | None = None,
+          iterations: int | None = None) -> Allocation:
     """HS-MOPSO; returns the archive's compromise plan (best done tasks, then ``U``)."""
-    problem, archive = pareto_archive(mission, seed=seed, time_limit_s=time_limit_s)
+    problem, archive = pareto_archive(mission, seed=seed, time_limit_s=time_limit_s,
+                                      iterations=iterations)
     _, keys, _ = max(archive, key=lambda m: m[2].key)
     return Allocation(problem.to_assignment(decode(problem, keys)),
                       {"archive_size": len(archive), "inertia": INERTIA})

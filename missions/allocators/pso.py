@@ -53,8 +53,10 @@ def move(rng: random.Random, particle: Particle, leader: list[float], c: float) 
         particle.x[k] = min(max(xk + v, 0.0), 1.0 - 1e-9)
 
 
-def _run(mission: Mission, seed: int, time_limit_s: float | None, c: float) -> Allocation:
-    rng, deadline, problem = random.Random(seed), Deadline(time_limit_s), Problem(mission)
+def _run(mission: Mission, seed: int, time_limit_s: float | None, c: float,
+         iterations: int | None = None) -> Allocation:
+    rng, problem = random.Random(seed), Problem(mission)
+    deadline = Deadline(time_limit_s, iterations=iterations)
     particles = swarm(problem, rng, POPULATION)
     leader = max(particles, key=lambda p: p.best)
     best, best_x = leader.best, list(leader.best_x)
@@ -72,14 +74,16 @@ def _run(mission: Mission, seed: int, time_limit_s: float | None, c: float) -> A
 
 
 @register("pso")
-def pso_paper(mission: Mission, *, seed: int = 0, time_limit_s: float | None = None) -> Allocation:
+def pso_paper(mission: Mission, *, seed: int = 0, time_limit_s: float | None = None,
+              iterations: int | None = None) -> Allocation:
     """PSO with the paper's learning factors C1 = C2 = 0.45."""
-    return _run(mission, seed, time_limit_s, PAPER_C)
+    return _run(mission, seed, time_limit_s, PAPER_C, iterations)
 
 
 @register("pso_std")
 def pso_standard(
-    mission: Mission, *, seed: int = 0, time_limit_s: float | None = None
+    mission: Mission, *, seed: int = 0, time_limit_s: float | None = None,
+    iterations: int | None = None,
 ) -> Allocation:
     """PSO with the standard learning factors C1 = C2 = 1.49445."""
-    return _run(mission, seed, time_limit_s, STANDARD_C)
+    return _run(mission, seed, time_limit_s, STANDARD_C, iterations)
