@@ -8,10 +8,20 @@ modules never import ``sitl``; only the ``sitl`` subcommand here does.
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 from pathlib import Path
+from types import FrameType
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from fastapi import FastAPI
 
 from server.logs import setup_logging
+
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+GRACEFUL_SHUTDOWN_S = 3
+"""How long uvicorn waits for open requests and streams before cancelling them [s]."""
 
 EPILOG = """\
 examples:
@@ -43,11 +53,19 @@ def _add_serve(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     p.set_defaults(func=_serve)
 
 
+def _exit_on_signal(signum: int, _frame: FrameType | None) -> None:
+    raise SystemExit(128 + signum)
+
+
 def _serve(args: argparse.Namespace) -> int:
+    # Until uvicorn takes the signals over nothing is flying: a stop signal just exits.
+    for sig in STOP_SIGNALS:
+        signal.signal(sig, _exit_on_signal)
     import uvicorn
     from pydantic import ValidationError
 
     from server.app import create_app
+    from server.serving import Server
     from server.settings import load_settings
 
     setup_logging(args.log_level, args.log_style)
@@ -65,14 +83,25 @@ def _serve(args: argparse.Namespace) -> int:
     except (ValidationError, OSError, ValueError) as exc:
         print(f"swarmlink serve: error: {exc}", file=sys.stderr)
         return 2
-    uvicorn.run(
-        create_app(settings),
+    app = create_app(settings)
+    config = uvicorn.Config(
+        app,
         host=settings.host,
         port=settings.port,
         log_level=args.log_level.lower(),
         log_config=None,
+        timeout_graceful_shutdown=GRACEFUL_SHUTDOWN_S,
     )
-    return 0
+    server = Server(config, on_stop=lambda: _begin_stop(app))
+    server.run()
+    return server.exit_code()
+
+
+def _begin_stop(app: FastAPI) -> None:
+    """On a stop signal: refuse new missions, land the fleet, arm nothing, at once."""
+    service = getattr(app.state, "service", None)
+    if service is not None:
+        service.begin_stop()
 
 
 def _probe_udp(connection_strings: list[str]) -> None:

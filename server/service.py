@@ -16,7 +16,7 @@ from fastapi.responses import JSONResponse
 from missions.allocators import allocate, allocator_names
 from missions.model import Mission
 from server.control.base import Controller
-from server.execution.executor import Executor
+from server.execution.executor import Executor, cancel_and_wait
 from server.execution.progress import MissionProgress
 from server.mavlink.commands import Commander
 from server.mavlink.vehicles import VehicleRegistry
@@ -24,6 +24,13 @@ from server.settings import Settings
 from server.storage import Store
 
 log = logging.getLogger(__name__)
+
+SHUTDOWN_LAND_S = 20.0
+"""How long a shutdown waits for the vehicles it told to land to report disarmed [s wall].
+
+Long enough for a landing from take-off altitude at real time; a real vehicle
+goes on landing by itself if the wait ends first.
+"""
 
 
 class SubmissionError(Exception):
@@ -72,6 +79,8 @@ class MissionService:
         self.executor = Executor(settings, registry, commander, controller, self.record_event)
         self.live: dict[int, MissionProgress] = {}
         self._flying: asyncio.Task[None] | None = None
+        self._flown: MissionProgress | None = None
+        self._stopping: asyncio.Task[None] | None = None
 
     def check_bounds(self, mission: Mission) -> None:
         """Reject targets outside the configured flight area (422, naming the target)."""
@@ -101,6 +110,7 @@ class MissionService:
         The allocator runs in a worker thread so telemetry keeps flowing while it plans.
         """
         method = method or self.settings.default_allocator
+        self._refuse_if_stopping()
         require_allocator(method)
         self.check_bounds(mission)
         if self._busy():
@@ -121,6 +131,7 @@ class MissionService:
         plan = await asyncio.to_thread(
             allocate, planned, method, seed=seed, time_limit_s=self.settings.plan_time_limit_s
         )
+        self._refuse_if_stopping()  # again: the server may have been told to stop meanwhile
         if self._busy():  # again: another submission may have started while this one planned
             raise SubmissionError(409, "a mission is already flying; wait for it to finish")
         mission_id = self.store.add_mission(
@@ -129,8 +140,13 @@ class MissionService:
         progress = MissionProgress.from_plan(mission_id, planned, plan)
         self.live[mission_id] = progress
         self.store.update(mission_id, progress=progress.snapshot())
+        self._flown = progress
         self._flying = asyncio.get_running_loop().create_task(self._fly(planned, progress))
         return mission_id, plan.model_dump(mode="json")
+
+    def _refuse_if_stopping(self) -> None:
+        if self._stopping is not None:
+            raise SubmissionError(503, "the server is shutting down")
 
     def _busy(self) -> bool:
         return self._flying is not None and not self._flying.done()
@@ -186,11 +202,38 @@ class MissionService:
             "created_at": row.created_at.isoformat(),
         }
 
+    def begin_stop(self) -> asyncio.Task[None]:
+        """Start the shutdown (idempotent): refuse new missions, stop the one in flight, land.
+
+        Called on the event loop as soon as a stop signal arrives, and awaited by the
+        app's lifespan on its way out.
+        """
+        if self._stopping is None:
+            self._stopping = asyncio.get_running_loop().create_task(self._stop())
+        return self._stopping
+
     async def stop(self) -> None:
-        """Cancel a mission in flight (server shutdown); it is stored as interrupted."""
-        if self._flying is not None and not self._flying.done():
-            self._flying.cancel()
-            try:
-                await self._flying
-            except asyncio.CancelledError:
-                pass
+        """Server shutdown (see :meth:`begin_stop`); returns once the fleet is down or given up."""
+        await asyncio.shield(self.begin_stop())
+
+    async def _stop(self) -> None:
+        """Cancel the flight first (no arm or take-off is sent after it), then land what flies.
+
+        A mission cut short is stored as interrupted, with the vehicles' phases after
+        landing; after a finished one only a vehicle still armed (say, one that failed
+        in the air) is told to land.
+        """
+        progress = self._flown
+        if progress is None:
+            return
+        if self._flying is not None:
+            await cancel_and_wait([self._flying])
+        still_up = await self.executor.land_all(progress, SHUTDOWN_LAND_S)
+        if still_up:
+            log.warning("vehicles %s still armed after %.0f s", still_up, SHUTDOWN_LAND_S)
+        self.store.update(
+            progress.mission_id,
+            status=progress.status,
+            progress=progress.snapshot(),
+            results=progress.results(),
+        )

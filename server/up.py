@@ -2,7 +2,11 @@
 
 Both children talk real UDP MAVLink on loopback; this process talks to the
 server over HTTP only, like any client. Children are stopped on success, on
-failure and on Ctrl-C, so nothing is left behind.
+failure and on SIGINT, SIGTERM or SIGHUP, whatever disposition this process
+inherited (a background job of a non-interactive shell starts with SIGINT
+ignored): the server first, whose shutdown lands every airborne vehicle and
+arms none, then the fleet. The children run in their own process group, so a
+Ctrl-C at the terminal reaches only this process, which stops them in that order.
 """
 
 from __future__ import annotations
@@ -10,13 +14,15 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import signal
 import subprocess
 import sys
 import time
-from collections.abc import Callable
-from contextlib import ExitStack
+from collections.abc import Callable, Iterator
+from contextlib import ExitStack, contextmanager
 from functools import partial
 from pathlib import Path
+from types import FrameType
 from typing import Any
 
 import httpx
@@ -28,6 +34,71 @@ from missions.model import Mission
 log = logging.getLogger(__name__)
 EXAMPLES = Path(missions.__file__).resolve().parent / "examples"
 DEFAULT_MISSION = EXAMPLES / "waypoints_6x20.json"
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+SERVER_STOP_S = 40.0
+"""How long the server may take to land the fleet and exit before it is killed [s]."""
+SITL_STOP_S = 10.0
+"""How long the fleet may take to exit before it is killed [s]."""
+
+
+class Stopped(BaseException):
+    """A stop signal arrived; ``signum`` says which.
+
+    A BaseException, as KeyboardInterrupt is, so that no library's ``except Exception``
+    (tqdm's, around starting its monitor thread) swallows it.
+    """
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+class SignalGuard:
+    """Turns SIGINT, SIGTERM and SIGHUP into :class:`Stopped`, raised at a safe point.
+
+    Handlers are installed whatever disposition was inherited (``signal.signal``
+    overrides ``SIG_IGN``). Inside :meth:`deferred` a signal is only recorded and
+    raised when the block ends, so a child is never started without being
+    registered for stopping. Only the first signal raises: the shutdown that
+    follows it is not interrupted again.
+    """
+
+    def __init__(self) -> None:
+        self.received: int | None = None
+        self._depth = 0
+        self._previous: dict[int, Any] = {}
+
+    def install(self) -> None:
+        self._previous = {s: signal.signal(s, self._handle) for s in STOP_SIGNALS}
+
+    def restore(self) -> None:
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+
+    def _handle(self, signum: int, _frame: FrameType | None) -> None:
+        if self.received is not None:
+            return
+        self.received = signum
+        if self._depth == 0:
+            raise Stopped(signum)
+
+    @contextmanager
+    def deferred(self) -> Iterator[None]:
+        self._depth += 1
+        try:
+            yield
+        finally:
+            self._depth -= 1
+        if self._depth == 0 and self.received is not None:
+            raise Stopped(self.received)
+
+    def shield(self) -> None:
+        """From now on only record signals (the shutdown path)."""
+        self._depth += 1
+
+    def exit_code(self, code: int) -> int:
+        """``code``, or 128 + the signal number once a stop signal arrived."""
+        return code if self.received is None else 128 + self.received
 
 
 def add_up(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -87,24 +158,49 @@ def run_up(args: argparse.Namespace) -> int:
         return 2
     data_dir = args.data_dir or Path("data") / "runs" / time.strftime("%Y%m%d-%H%M%S")
     data_dir.mkdir(parents=True, exist_ok=True)
+    guard = SignalGuard()
+    guard.install()
+    try:
+        return guard.exit_code(_run(args, mission, n, data_dir, guard))
+    except Stopped:  # before the children were started, or while they were being started
+        return guard.exit_code(1)
+    finally:
+        guard.restore()
+
+
+def _run(
+    args: argparse.Namespace, mission: Mission, n: int, data_dir: Path, guard: SignalGuard
+) -> int:
+    """Start the children, fly, and stop the children whatever happened."""
     with ExitStack() as stack:
         try:
-            children = _start_children(stack, args, n, data_dir)
+            children = _start_children(stack, args, n, data_dir, guard)
             return _fly(args, mission, n, data_dir, children)
-        except KeyboardInterrupt:
-            print("\ninterrupted: stopping the fleet and the server", file=sys.stderr)
-            return 130
+        except Stopped as stop:
+            print(
+                f"\ninterrupted by {signal.Signals(stop.signum).name}: landing the fleet, "
+                "stopping the server and the SITL",
+                file=sys.stderr,
+            )
+            return 1
         except RuntimeError as exc:
             print(f"error: {exc} (logs in {data_dir})", file=sys.stderr)
             return 1
-    return 1
+        finally:
+            guard.shield()  # before the stack closes: stopping the children is never cut short
 
 
 Children = dict[str, "subprocess.Popen[bytes]"]
 
 
-def _start_children(stack: ExitStack, args: argparse.Namespace, n: int, data_dir: Path) -> Children:
-    """Start the server and the SITL fleet, each logging to a file in ``data_dir``."""
+def _start_children(
+    stack: ExitStack, args: argparse.Namespace, n: int, data_dir: Path, guard: SignalGuard
+) -> Children:
+    """Start the server and the SITL fleet, each logging to a file in ``data_dir``.
+
+    They are stopped in that order when ``stack`` closes (the server lands the
+    fleet on its way out, so the fleet must outlive it).
+    """
     py = sys.executable
     sitl_cmd = [
         py,
@@ -136,14 +232,19 @@ def _start_children(stack: ExitStack, args: argparse.Namespace, n: int, data_dir
         str(data_dir),
     ]
     children: Children = {}
+    stack.callback(_stop_all, children)
     for name, cmd in (("server", server_cmd), ("sitl", sitl_cmd)):
-        logfile = stack.enter_context((data_dir / f"{name}.log").open("w"))
-        proc = subprocess.Popen(
-            cmd, stdout=logfile, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL
-        )
-        stack.callback(_stop, proc, name)
-        children[name] = proc
-        print(f"started {name} (pid {proc.pid}), log {data_dir / (name + '.log')}", file=sys.stderr)
+        with guard.deferred():
+            logfile = stack.enter_context((data_dir / f"{name}.log").open("w"))
+            children[name] = subprocess.Popen(
+                cmd,
+                stdout=logfile,
+                stderr=subprocess.STDOUT,
+                stdin=subprocess.DEVNULL,
+                process_group=0,
+            )
+        log_path = data_dir / f"{name}.log"
+        print(f"started {name} (pid {children[name].pid}), log {log_path}", file=sys.stderr)
     return children
 
 
@@ -156,11 +257,18 @@ def _check_children(children: Children, data_dir: Path) -> None:
             raise RuntimeError(f"{name} exited with code {code}: {lines[-1] if lines else ''}")
 
 
-def _stop(proc: subprocess.Popen[bytes], name: str) -> None:
+def _stop_all(children: Children) -> None:
+    """Stop the server (it lands the fleet), then the fleet; kill what outstays its bound."""
+    for name, bound_s in (("server", SERVER_STOP_S), ("sitl", SITL_STOP_S)):
+        if name in children:
+            _stop(children[name], bound_s)
+
+
+def _stop(proc: subprocess.Popen[bytes], bound_s: float) -> None:
     if proc.poll() is None:
         proc.terminate()
         try:
-            proc.wait(timeout=10)
+            proc.wait(timeout=bound_s)
         except subprocess.TimeoutExpired:
             proc.kill()
             proc.wait(timeout=5)

@@ -19,6 +19,8 @@ from sitl.vehicle_models import MODELS
 logger = logging.getLogger("sitl")
 
 EXIT_USAGE = 2
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+"""Each stops the fleet cleanly, whatever disposition was inherited (SIG_IGN included)."""
 
 
 def _address(text: str) -> Address:
@@ -181,7 +183,7 @@ def main(argv: list[str] | None = None, prog: str = "python -m sitl") -> int:
     previous = {}
     if threading.current_thread() is threading.main_thread():
         # Installed before the fleet is built, so a signal during start-up also ends cleanly.
-        previous = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+        previous = {s: signal.signal(s, _on_signal) for s in STOP_SIGNALS}
     try:
         try:
             fleet = Fleet(config_from_args(args))

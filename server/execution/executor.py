@@ -22,7 +22,7 @@ import asyncio
 import logging
 import math
 import time
-from collections.abc import Callable, Coroutine
+from collections.abc import Callable, Coroutine, Iterable
 from typing import Any
 
 import numpy as np
@@ -133,6 +133,55 @@ class Executor:
             await self.commander.land(v.vehicle_id)
         except CommandError as exc:
             self._vehicle_failed(progress, v, str(exc))
+
+    async def land_all(self, progress: MissionProgress, timeout_s: float) -> list[int]:
+        """Shutdown: LAND every vehicle of the mission that is or may become armed; bounded wait.
+
+        Meant to run after :meth:`fly` was cancelled, so nothing arms or takes off any more.
+        LAND goes to vehicles still in preflight too: an arm or take-off already on its
+        way is undone (in LAND a vehicle on the ground disarms, and none arms). Waits until
+        each reports LAND and disarmed, or ``timeout_s`` [s wall] has passed; returns the
+        vehicles still armed then.
+        """
+        await cancel_and_wait(self._pending)  # preflight: no mode change, arm or take-off after
+        pending = {
+            v.vehicle_id: v
+            for v in progress.vehicles.values()
+            if v.phase not in ("landed", "idle") or self._armed(v.vehicle_id)
+        }
+        if not pending:
+            return []
+        log.info("mission %d: landing vehicles %s", progress.mission_id, sorted(pending))
+        sends = {k: asyncio.ensure_future(self.commander.land(k)) for k in pending}
+        deadline = time.monotonic() + timeout_s
+        try:
+            while pending and time.monotonic() < deadline:
+                await asyncio.sleep(0.1)
+                for k in list(pending):
+                    if self._landed(k):
+                        self._mark_landed(progress, pending.pop(k))
+                    elif sends[k].done() and sends[k].exception() is not None:
+                        log.warning("%s", sends[k].exception())  # refused or unreachable
+                        pending.pop(k)
+        finally:
+            for send in sends.values():
+                send.cancel()
+            await asyncio.gather(*sends.values(), return_exceptions=True)
+        return sorted(k for k in sends if self._armed(k))
+
+    def _mark_landed(self, progress: MissionProgress, v: VehicleProgress) -> None:
+        if v.phase in AIRBORNE:
+            v.phase, v.landed_s = "landed", self.registry.vehicles[v.vehicle_id].time_s
+            self._event(progress, "landed", v.vehicle_id, None, "disarmed (shutdown)")
+
+    def _armed(self, sysid: int) -> bool:
+        state = self.registry.vehicles.get(sysid)
+        return state is not None and state.armed
+
+    def _landed(self, sysid: int) -> bool:
+        """Disarmed in LAND: heard after our LAND command, so no arm is still on its way."""
+        state = self.registry.vehicles.get(sysid)
+        return state is not None and state.mode == "LAND" and not state.armed
 
     # --- the control tick ---------------------------------------------------------------
 
@@ -333,6 +382,20 @@ class Executor:
         task = asyncio.get_running_loop().create_task(coro)
         self._pending.add(task)
         task.add_done_callback(self._pending.discard)
+
+
+async def cancel_and_wait(tasks: Iterable[asyncio.Task[Any]]) -> None:
+    """Cancel ``tasks`` and return once every one has ended.
+
+    Cancels again while any still runs: on Python 3.11 ``asyncio.wait_for`` drops a
+    cancellation that arrives just as what it awaits completes, and the telemetry
+    and ACK waits complete many times a second.
+    """
+    pending = {t for t in tasks if not t.done()}
+    while pending:
+        for task in pending:
+            task.cancel()
+        _, pending = await asyncio.wait(pending, timeout=0.1)
 
 
 def _standoff(

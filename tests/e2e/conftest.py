@@ -53,6 +53,8 @@ class GroundStation(threading.Thread):
         self.conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", dialect="ardupilotmega")
         self.heartbeats: set[int] = set()
         self.positions: dict[int, list[tuple[float, float, float]]] = defaultdict(list)
+        self.states: dict[int, list[tuple[bool, int]]] = defaultdict(list)
+        """Per system id, each heartbeat's (armed, ArduCopter custom mode)."""
         self._halt = threading.Event()
 
     def run(self) -> None:
@@ -62,8 +64,15 @@ class GroundStation(threading.Thread):
                 continue
             if msg.get_type() == "HEARTBEAT":
                 self.heartbeats.add(msg.get_srcSystem())
+                armed = bool(msg.base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+                self.states[msg.get_srcSystem()].append((armed, msg.custom_mode))
             elif msg.get_type() == "LOCAL_POSITION_NED":
                 self.positions[msg.get_srcSystem()].append((msg.y, msg.x, -msg.z))
+
+    def altitude(self, sysid: int) -> float:
+        """Latest reported altitude [m above home], -inf before any position."""
+        track = self.positions.get(sysid)
+        return track[-1][2] if track else -math.inf
 
     def closest(self, sysid: int, point: tuple[float, float, float]) -> float:
         return min((math.dist(p, point) for p in self.positions[sysid]), default=math.inf)
