@@ -125,11 +125,13 @@ def browser() -> Iterator[Any]:
 
 def wait(driver: Any, check: Callable[[Any], Any], timeout_s: float, what: str) -> Any:
     """Poll ``check`` until it is truthy (bounded); the failure names what was awaited."""
+    from selenium.common.exceptions import StaleElementReferenceException
     from selenium.webdriver.support.ui import WebDriverWait
 
-    return WebDriverWait(driver, timeout_s, poll_frequency=0.2).until(
-        check, message=f"timed out after {timeout_s} s waiting for {what}"
+    waiter = WebDriverWait(
+        driver, timeout_s, poll_frequency=0.2, ignored_exceptions=[StaleElementReferenceException]
     )
+    return waiter.until(check, message=f"timed out after {timeout_s} s waiting for {what}")
 
 
 def text(driver: Any, element_id: str) -> str:
@@ -150,35 +152,55 @@ def paste(driver: Any, mission: dict[str, Any]) -> None:
     )
 
 
+def texts(driver: Any, selector: str, attribute: str | None = None) -> list[str]:
+    """Text (or an attribute) of every match, read in one script: the page rebuilds its rows
+    and buttons on every stream event, so element handles would go stale."""
+    script = (
+        "return [...document.querySelectorAll(arguments[0])]"
+        ".map((e) => (arguments[1] ? e.getAttribute(arguments[1]) : e.textContent));"
+    )
+    return list(driver.execute_script(script, selector, attribute))
+
+
 def markers(driver: Any) -> dict[int, tuple[float, float]]:
     return {m["id"]: (m["x"], m["y"]) for m in driver.execute_script("return swarmView.markers()")}
+
+
+def frame_times(driver: Any, port: int, vehicles: int, waypoints: int) -> dict[str, Any]:
+    """``measureFrames`` on the synthetic scene: work, draw and interval stats [ms]."""
+    open_page(driver, port, f"?synthetic={vehicles}x{waypoints}")
+    wait(driver, lambda d: len(markers(d)) == vehicles, 10, f"{vehicles} markers")
+    assert driver.execute_script("return swarmView.targets()") == waypoints
+    result: dict[str, Any] = driver.execute_async_script(
+        "swarmView.measureFrames(300).then(arguments[arguments.length - 1])"
+    )
+    assert result["frames"] == 300
+    return result
 
 
 def test_map_frame_time_at_50_vehicles_500_waypoints(
     browser: Any, page_server: int, shots: Path
 ) -> None:
-    """Every frame moves all 50 vehicles, rebuilds the scene and redraws the whole map.
+    """Every frame moves all vehicles, rebuilds the scene and redraws the map.
 
-    It runs first, against a server with no fleet, so no simulator shares the CPU.
+    It runs first, against a server with no fleet, so no simulator shares the CPU;
+    the small scene is the baseline measured in the same run.
     """
-    open_page(browser, page_server, "?synthetic=50x500")
-    wait(browser, lambda d: len(markers(d)) == 50, 10, "50 markers")
-    assert browser.execute_script("return swarmView.targets()") == 500
-    result = browser.execute_async_script(
-        "swarmView.measureFrames(300).then(arguments[arguments.length - 1])"
-    )
-    (shots / "frame-time-50x500.json").write_text(json.dumps(result, indent=2))
-    print("frame time at 50 vehicles, 500 waypoints:", json.dumps(result))
-    assert result["frames"] == 300
-    assert result["draw_ms"]["p95"] < 1000 / 60, result  # within one 60 Hz frame
-    assert result["work_ms"]["median"] < 1000 / 60, result
+    results = {
+        "6x20": frame_times(browser, page_server, 6, 20),
+        "50x500": frame_times(browser, page_server, 50, 500),
+    }
+    (shots / "frame-time.json").write_text(json.dumps(results, indent=2))
+    print("frame time:", json.dumps(results))
+    big = results["50x500"]
+    assert big["draw_ms"]["p95"] < 1000 / 60, big  # within one 60 Hz frame
+    assert big["work_ms"]["median"] < 1000 / 60, big
 
 
 def test_example_mission_flown_from_the_page(browser: Any, live_stack: Stack, shots: Path) -> None:
     open_page(browser, live_stack.http_port)
     wait(browser, lambda d: len(markers(d)) == 6, 20, "six vehicle markers")
-    rows = browser.find_elements("css selector", "#fleet tbody tr")
-    assert [r.get_attribute("data-id") for r in rows] == [str(k) for k in range(1, 7)]
+    assert texts(browser, "#fleet tbody tr", "data-id") == [str(k) for k in range(1, 7)]
     assert text(browser, "link-state") == "live"
     browser.save_screenshot(str(shots / "web-view-start.png"))
 
@@ -274,8 +296,7 @@ def test_token_asked_on_401_and_offered_actions_shown(browser: Any, live_stack: 
         assert browser.execute_script("return localStorage.length") == 0
         wait(browser, lambda d: len(markers(d)) == 6, 10, "the fleet from the live stream")
         assert text(browser, "link-state") == "live"
-        buttons = browser.find_elements("css selector", "#m-actions button")
-        assert [b.text for b in buttons] == ["pause"]
+        assert texts(browser, "#m-actions button") == ["pause"]
     finally:
         browser.execute_cdp_cmd("Page.removeScriptToEvaluateOnNewDocument", script)
         browser.execute_script("sessionStorage.clear()")

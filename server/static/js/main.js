@@ -185,7 +185,7 @@ async function main() {
     measureFrames: measure,
     markers: () => map.markers.map((m) => ({ ...m })),
     taskCounts: () => taskCounts(state.mission?.progress?.tasks),
-    routes: () => (scene?.routes || []).filter((r) => r.points.length >= 2).length,
+    routes: () => (scene?.routes || []).filter((r) => r.path.length >= 1).length,
     targets: () => (scene?.targets || []).length,
     ready: false,
   };

@@ -20,7 +20,9 @@ export class MapView {
     this.canvas = canvas;
     this.ctx = canvas.getContext("2d");
     this.onChange = onChange;
-    this.scene = { vehicles: [], targets: [], routes: [], close: [] };
+    this.scene = { vehicles: [], targets: [], routes: [], close: [], still: "" };
+    this.layer = document.createElement("canvas"); // grid, route paths, targets: redrawn
+    this.layerKey = null; //                         only when they or the view change
     this.center = [0, 0];
     this.scale = 4; // px per metre
     this.userMoved = false;
@@ -37,6 +39,7 @@ export class MapView {
     this.canvas.width = Math.max(1, Math.round(this.width * dpr));
     this.canvas.height = Math.max(1, Math.round(this.height * dpr));
     this.ctx.setTransform(dpr, 0, 0, dpr, 0, 0);
+    this.dpr = dpr;
     this.onChange();
   }
 
@@ -100,15 +103,30 @@ export class MapView {
   }
 
   draw() {
+    const key = `${this.scene.still}|${this.center}|${this.scale}|${this.canvas.width}x${this.canvas.height}`;
+    if (key !== this.layerKey) this.drawLayer(key);
     const { ctx } = this;
     ctx.clearRect(0, 0, this.width, this.height);
-    this.drawGrid();
-    this.drawRoutes();
-    this.drawTargets();
+    ctx.drawImage(this.layer, 0, 0, this.width, this.height);
+    this.drawLegs();
     this.drawClose();
     this.drawVehicles();
     this.drawScaleBar();
     this.drawNorthArrow();
+  }
+
+  /** Redraw the still layer into its own canvas, with the main context swapped in. */
+  drawLayer(key) {
+    this.layer.width = this.canvas.width;
+    this.layer.height = this.canvas.height;
+    const main = this.ctx;
+    this.ctx = this.layer.getContext("2d");
+    this.ctx.setTransform(this.dpr, 0, 0, this.dpr, 0, 0);
+    this.drawGrid();
+    this.drawRoutes();
+    this.drawTargets();
+    this.ctx = main;
+    this.layerKey = key;
   }
 
   drawGrid() {
@@ -135,24 +153,37 @@ export class MapView {
     ctx.stroke();
   }
 
-  drawRoutes() {
+  /** Polyline through ``points`` (world metres) on the current path. */
+  trace(points, start = null) {
+    const { ctx } = this;
+    if (start) ctx.moveTo(...this.toScreen(...start));
+    points.forEach(([x, y], i) => {
+      const [px, py] = this.toScreen(x, y);
+      if (i || start) ctx.lineTo(px, py); else ctx.moveTo(px, py);
+    });
+  }
+
+  strokeRoutes(legs) {
     const { ctx } = this;
     ctx.lineWidth = 1.25;
+    ctx.globalAlpha = 0.7;
     for (const route of this.scene.routes) {
-      if (route.points.length < 2) continue;
+      if (!route.path.length || (legs && !route.start)) continue;
       ctx.strokeStyle = route.color;
-      ctx.globalAlpha = 0.7;
       ctx.setLineDash(route.dashed ? [6, 4] : []);
       ctx.beginPath();
-      route.points.forEach(([x, y], i) => {
-        const [px, py] = this.toScreen(x, y);
-        if (i) ctx.lineTo(px, py); else ctx.moveTo(px, py);
-      });
+      if (legs) this.trace([route.path[0]], route.start); else this.trace(route.path);
       ctx.stroke();
     }
     ctx.setLineDash([]);
     ctx.globalAlpha = 1;
   }
+
+  /** Each route from its first remaining task on (still layer). */
+  drawRoutes() { this.strokeRoutes(false); }
+
+  /** Each vehicle to its first remaining task (moves with the vehicle). */
+  drawLegs() { this.strokeRoutes(true); }
 
   drawTargets() {
     const { ctx } = this;

@@ -1,7 +1,7 @@
 // The fleet table, the mission panel and the map legend: plain DOM, rebuilt per stream event.
 
 import { TASK_COLORS } from "./map.js";
-import { isStale, roleColor, taskState } from "./scene.js";
+import { CLOSE_M, isStale, roleColor, taskState } from "./scene.js";
 
 const $ = (id) => document.getElementById(id);
 function fmt(x, digits = 1) {
@@ -61,6 +61,7 @@ export function renderMission(mission, controller, closest) {
     ? Object.entries(counts).filter(([, n]) => n).map(([k, n]) => `${k} ${n}`).join(" · ") : "–";
   $("m-closest").textContent = closest
     ? `${closest[0].id} ↔ ${closest[1].id}: ${fmt(closest[2])} m` : "–";
+  $("m-closest").classList.toggle("near", Boolean(closest && closest[2] < CLOSE_M));
   renderResults(mission?.results);
 }
 

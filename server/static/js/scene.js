@@ -83,10 +83,9 @@ function liveTargets(tasks) {
 function routes(plan, where, tasks, roles, dashed) {
   return (plan?.routes || []).map((r) => {
     const rest = r.tasks.filter((t) => !tasks || tasks[t.task_id]?.status !== "done");
-    const start = where.get(r.vehicle_id);
-    const points = rest.map((t) => [t.position[0], t.position[1]]);
-    if (start && points.length) points.unshift(start);
-    return { color: roleColor(roles[r.vehicle_id]), points, dashed };
+    const path = rest.map((t) => [t.position[0], t.position[1]]);
+    const start = where.get(r.vehicle_id) || null;
+    return { color: roleColor(roles[r.vehicle_id]), start, path, dashed };
   });
 }
 
@@ -105,7 +104,17 @@ function closePairs(vehicles) {
   return { pairs, closest };
 }
 
-/** Everything the map and the panels need from one state of the page. */
+const ids = new WeakMap();
+function identity(object) {
+  if (!object) return 0;
+  if (!ids.has(object)) ids.set(object, ids.size + 1);
+  return ids.get(object);
+}
+
+/**
+ * Everything the map and the panels need from one state of the page. ``still`` changes only
+ * when targets or routes do (not when vehicles move), so the map can keep that layer drawn.
+ */
 export function buildScene({ vehicles, mission, plan, preview, roles }, tracks) {
   const vs = vehicles.filter((v) => v.position).map((v) => ({
     id: v.id, x: v.position[0], y: v.position[1], z: v.position[2],
@@ -127,7 +136,10 @@ export function buildScene({ vehicles, mission, plan, preview, roles }, tracks) 
     lines = routes(plan, where, mission.progress.tasks, roles, false);
   }
   const { pairs, closest } = closePairs(vs);
-  return { vehicles: vs, targets, routes: lines, close: pairs, closest };
+  const source = preview ? identity(preview) : `${mission?.id}:${identity(plan)}`;
+  const still = [source, targets.map((t) => t.state[0]).join(""),
+    lines.map((l) => `${l.color}${l.path.length}`).join()].join("|");
+  return { vehicles: vs, targets, routes: lines, close: pairs, closest, still };
 }
 
 export function isStale(v) {
