@@ -282,6 +282,7 @@ def _fly(
     alive = partial(_check_children, children, data_dir)
     with httpx.Client(base_url=base, timeout=10.0) as client:
         _wait_for(lambda: client.get("/health").status_code == 200, 60, "the server", alive)
+        print(f"web view: http://127.0.0.1:{args.http_port}/", file=sys.stderr)
         _wait_for(lambda: _connected(client) >= n, 60, f"{n} vehicles to connect", alive)
         reply = client.post(
             "/missions",
