@@ -29,6 +29,22 @@ def fly(stack: Stack, client: httpx.Client, mission: dict[str, Any]) -> dict[str
     return view
 
 
+def _when_all_down(client: httpx.Client, timeout_s: float) -> list[dict[str, Any]]:
+    """The fleet once every vehicle reports disarmed below 0.5 m, or as it is at the deadline.
+
+    The mission ends on each vehicle's disarm; the server's view of the last
+    heartbeat and position may trail it.
+    """
+    deadline = time.monotonic() + timeout_s
+    fleet = client.get("/vehicles").json()
+    while time.monotonic() < deadline and not all(
+        not v["armed"] and v["position"][2] < 0.5 for v in fleet
+    ):
+        time.sleep(0.1)
+        fleet = client.get("/vehicles").json()
+    return list(fleet)
+
+
 EXAMPLE = Path(missions.__file__).parent / "examples" / "waypoints_6x20.json"
 
 
@@ -42,11 +58,10 @@ def test_example_waypoint_mission_flown_end_to_end(stack) -> None:
         assert all(
             r["phase"] == "landed" for r in view["results"]["vehicles"] if r["tasks_assigned"]
         )
-        time.sleep(1.0)
-        fleet = client.get("/vehicles").json()
+        fleet = _when_all_down(client, 30)
     assert {v["id"] for v in fleet} == set(range(1, 7))
-    assert not any(v["armed"] for v in fleet)
-    assert all(v["position"][2] < 0.5 for v in fleet)
+    assert not any(v["armed"] for v in fleet), fleet
+    assert all(v["position"][2] < 0.5 for v in fleet), fleet
     assert stack.gcs.heartbeats >= set(range(1, 7))
     radius = mission["radius_m"]
     for route in view["plan"]["routes"]:

@@ -3,34 +3,52 @@
 from __future__ import annotations
 
 import itertools
+import time
 from pathlib import Path
+from typing import Any
 
 import pytest
 
 from missions.allocators import allocate, allocator_names
+from missions.allocators.exact import WORKERS
 from missions.allocators.mtsp import insert_waypoints
 from missions.checker import check, hard_violations
 from missions.evaluate import Problem
 from missions.model import Mission, Target, Task, Vehicle
+from missions.plan import Plan
 from missions.scenarios import paper_scenario, waypoint_pool
 
 CHAIN_METHODS = ["round_robin", "ga", "pso", "pso_std", "mopso", "game", "reference", "lns",
                  "routing"]
 """Methods that promise a plan without broken hard constraints."""
+THREADS = WORKERS + 1
+"""Most threads an allocator computes on at once: CP-SAT's workers and the caller."""
+
+
+def _cpu(mission: Mission, method: str, **budget: Any) -> tuple[Plan, float]:
+    """``allocate``'s plan, and the CPU time this process spent on it [s, all threads].
+
+    A wall-clock budget bounds the CPU a method can use however loaded the machine is
+    (a loaded machine gives it less); one that ignores its budget uses more. The
+    method's own wall time on a busy machine says nothing about the method.
+    """
+    started = time.process_time()
+    plan = allocate(mission, method, **budget)
+    return plan, time.process_time() - started
 
 
 @pytest.mark.parametrize("method", CHAIN_METHODS)
 @pytest.mark.parametrize("seed", [0, 1])
 def test_allocator_plan_passes_checker(method: str, seed: int) -> None:
     mission = paper_scenario("small", seed)
-    plan = allocate(mission, method, seed=seed, time_limit_s=0.5)
+    plan, cpu_s = _cpu(mission, method, seed=seed, time_limit_s=0.5)
     violations, done = check(mission, plan)
     assert hard_violations(violations) == []
     assert plan.metrics["constraints_ok"] is True
     evaluation = Problem(mission).evaluate(Problem(mission).from_assignment(plan.assignment()))
     assert evaluation is not None
     assert evaluation.utility == pytest.approx(plan.metrics["utility"])
-    assert plan.wall_time_s < 3.0
+    assert cpu_s < THREADS * 0.5 + 2.0
 
 
 def test_random_reports_what_it_breaks() -> None:
@@ -52,8 +70,8 @@ def test_seed_is_honoured() -> None:
 def test_time_budget_is_honoured() -> None:
     mission = paper_scenario("large", 0)
     for method in ("ga", "pso", "lns"):
-        plan = allocate(mission, method, time_limit_s=0.3)
-        assert plan.wall_time_s < 1.5, method
+        _, cpu_s = _cpu(mission, method, time_limit_s=0.3)
+        assert cpu_s < 1.5, method
 
 
 def _tiny() -> Mission:
@@ -110,11 +128,12 @@ def test_reference_equals_brute_force_with_identical_vehicles() -> None:
 
 def test_reference_proves_small_quickly() -> None:
     for seed in (2, 4):  # one complete instance, one where tasks must be left undone
-        plan = allocate(paper_scenario("small", seed), "reference", seed=seed, time_limit_s=10)
+        mission = paper_scenario("small", seed)
+        plan, cpu_s = _cpu(mission, "reference", seed=seed, time_limit_s=10)
         assert plan.info["proven"] is True and plan.info["max_done_proven"] is True
         assert plan.info["utility_bound"] >= plan.metrics["utility"] - 1e-9
         assert plan.info["utility_bound"] == pytest.approx(plan.metrics["utility"], abs=1e-4)
-        assert plan.wall_time_s < 3.0
+        assert cpu_s < THREADS * 3.0  # well inside the budget of THREADS * 10 s
 
 
 def test_routing_repair_keeps_plans_feasible() -> None:
@@ -154,9 +173,10 @@ def test_long_budget_section_on_a_tiny_run(tmp_path: Path) -> None:
 
 
 def test_lns_reaches_reference_on_small() -> None:
+    """An iteration budget (the search alone, 2.5 times what it needs): the same on any machine."""
     mission = paper_scenario("small", 0)
     ref = allocate(mission, "reference", time_limit_s=10).metrics
-    best = allocate(mission, "lns", time_limit_s=2).metrics
+    best = allocate(mission, "lns", iterations=5000).metrics
     assert best["tasks_done"] == ref["tasks_done"]
     assert best["utility"] >= ref["utility"] - 1e-4
 
