@@ -109,14 +109,18 @@ def add_subcommands(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _convergence(args: argparse.Namespace) -> int:
-    from missions.convergence import run_convergence
+    from missions.convergence import merge, run_convergence
 
     argv = sys.argv[1:3] == ["bench", "convergence"] and sys.argv[1:]
     command = shlex.join(["swarmlink", *argv]) if argv else shlex.join([
         "swarmlink", "bench", "convergence", "--out", str(args.out), "--seeds", str(args.seeds),
-        "--episodes", str(args.episodes), "--scale", args.scale])
-    run_convergence(Path(args.out), seeds=args.seeds, episodes=args.episodes, scale=args.scale,
-                    command=command)
+        "--episodes", str(args.episodes), "--scale", args.scale, "--first-seed",
+        str(args.first_seed)])
+    if args.merge:
+        merge(Path(args.out), [Path(p) for p in args.merge], command)
+    else:
+        run_convergence(Path(args.out), seeds=args.seeds, episodes=args.episodes,
+                        scale=args.scale, command=command, first_seed=args.first_seed)
     print((Path(args.out) / "convergence.md").read_text())
     return 0
 
@@ -144,6 +148,9 @@ def add_bench_subcommands(kinds: argparse._SubParsersAction) -> None:
     p.add_argument("--seeds", type=int, default=5)
     p.add_argument("--episodes", type=int, default=2000)
     p.add_argument("--scale", default="large")
+    p.add_argument("--first-seed", type=int, default=0, help="seed of the first run")
+    p.add_argument("--merge", nargs="+", metavar="JSON",
+                   help="instead of training, merge these convergence.json files into --out")
     p.set_defaults(func=_convergence)
 
 

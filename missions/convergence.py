@@ -5,10 +5,17 @@ For each seed ``s`` both methods train (training seed ``s``) on
 Reported per method over the seeds: the cumulative reward per episode (mean
 and min-max band, plotted), the episodes to converge and the final reward.
 
-Convergence criterion (:func:`converged_at`): the first episode from which the
-moving mean of the cumulative reward over ``WINDOW`` episodes stays within
-``TOLERANCE`` of the final reward (the mean of the last ``FINAL`` episodes)
-until the end of training.
+Two convergence criteria, both on the moving mean of the cumulative reward
+over ``WINDOW`` episodes:
+
+* settled (:func:`converged_at`): the first episode from which the moving mean
+  stays within ``TOLERANCE`` of the final reward (the mean of the last
+  ``FINAL`` episodes) until the end of training;
+* reached (:func:`reached_at`): the first episode at which the moving mean
+  comes within ``TOLERANCE`` of the final reward.
+
+Seeds can run in separate processes (``first_seed``) and be merged
+(:func:`merge`).
 """
 
 from __future__ import annotations
@@ -49,13 +56,39 @@ def converged_at(rewards: Sequence[float], window: int = WINDOW, final: int = FI
     return first + window
 
 
+def reached_at(rewards: Sequence[float], window: int = WINDOW, final: int = FINAL,
+               tolerance: float = TOLERANCE) -> int:
+    """First episode (1-based count) at which the moving mean comes near the final reward."""
+    r = np.asarray(rewards, dtype=float)
+    if len(r) < window:
+        return len(r)
+    target = float(np.mean(r[-final:]))
+    moving = np.convolve(r, np.ones(window) / window, mode="valid")
+    return int(np.flatnonzero(moving >= target - tolerance)[0]) + window
+
+
+def merge(out_dir: Path, sources: Sequence[Path], command: str) -> dict[str, Any]:
+    """Merge the runs of several ``convergence.json`` files (seeds run apart) into ``out_dir``."""
+    runs: list[dict[str, Any]] = []
+    scale, episodes, commands = "", 0, []
+    for source in sources:
+        data = json.loads(source.read_text())
+        scale, episodes = data["scale"], data["episodes"]
+        runs += data["runs"]
+        commands.append(data.get("command", f"(unrecorded, {source})"))
+    runs.sort(key=lambda r: (r["seed"], list(METHODS).index(r["method"])))
+    joined = "`, `".join(dict.fromkeys(commands))
+    return _write(out_dir, runs, scale, episodes, f"{joined}`, merged by `{command}")
+
+
 def run_convergence(out_dir: Path, seeds: int = 5, episodes: int = 2000, scale: str = "large",
-                    command: str = "", progress: bool = True) -> dict[str, Any]:
+                    command: str = "", progress: bool = True, first_seed: int = 0
+                    ) -> dict[str, Any]:
     """Train both methods on every seed; write ``convergence.{json,md,png}``."""
     torch.set_num_threads(1)
     out_dir.mkdir(parents=True, exist_ok=True)
     runs: list[dict[str, Any]] = []
-    for seed in range(seeds):
+    for seed in range(first_seed, first_seed + seeds):
         problem = Problem(paper_scenario(scale, seed))
         for method, priors in METHODS.items():
             started = time.perf_counter()
@@ -80,36 +113,46 @@ def _summary(runs: list[dict[str, Any]]) -> dict[str, dict[str, float]]:
         group = [r for r in runs if r["method"] == method]
         if not group:
             continue
-        conv = [float(r["converged_at"]) for r in group]
-        final = [r["final_reward"] for r in group]
+        conv = [float(converged_at(r["rewards"])) for r in group]
+        reach = [float(reached_at(r["rewards"])) for r in group]
+        final = [statistics.fmean(r["rewards"][-FINAL:]) for r in group]
         done = [statistics.fmean(r["done_share"][-FINAL:]) for r in group]
         sd = statistics.stdev if len(group) > 1 else (lambda _: 0.0)
         out[method] = {"runs": len(group), "converged_at": statistics.fmean(conv),
-                       "converged_at_sd": sd(conv), "final_reward": statistics.fmean(final),
-                       "final_reward_sd": sd(final), "final_completion": statistics.fmean(done)}
+                       "converged_at_sd": sd(conv), "reached_at": statistics.fmean(reach),
+                       "reached_at_sd": sd(reach), "final_reward": statistics.fmean(final),
+                       "final_reward_sd": sd(final), "final_completion": statistics.fmean(done),
+                       "first_50_reward": statistics.fmean(
+                           statistics.fmean(r["rewards"][:50]) for r in group)}
     return out
 
 
 def _write(out_dir: Path, runs: list[dict[str, Any]], scale: str, episodes: int,
            command: str) -> dict[str, Any]:
     summary = _summary(runs)
-    result = {"scale": scale, "episodes": episodes, "config": asdict(TrainConfig()),
+    result = {"scale": scale, "episodes": episodes, "command": command,
+              "config": asdict(TrainConfig()),
               "criterion": {"window": WINDOW, "final": FINAL, "tolerance": TOLERANCE},
               "summary": summary, "runs": runs}
     (out_dir / "convergence.json").write_text(json.dumps(result))
     lines = [f"Produced by `{command}`\n" if command else "",
-             f"Convergence on `{scale}` ({episodes} episodes per run). Converged = first "
-             f"episode from which the {WINDOW}-episode moving mean of the cumulative reward "
-             f"stays within {TOLERANCE} of the final reward (mean of the last {FINAL} "
-             "episodes).\n",
-             "| method | runs | episodes to converge | final reward | final completion |",
-             "|---|---|---|---|---|"]
+             f"Convergence on `{scale}` ({episodes} episodes per run; seeds "
+             f"{sorted({r['seed'] for r in runs})}). On the {WINDOW}-episode moving mean of the "
+             f"cumulative reward: *settled* = first episode from which it stays within "
+             f"{TOLERANCE} of the final reward (mean of the last {FINAL} episodes); *reached* "
+             f"= first episode at which it comes within {TOLERANCE} of it.\n",
+             "| method | runs | episodes to settle | episodes to reach | final reward "
+             "| final completion | mean reward, first 50 episodes |",
+             "|---|---|---|---|---|---|---|"]
     for method, s in summary.items():
         lines.append(f"| {method} | {s['runs']:.0f} | {s['converged_at']:.0f} ± "
-                     f"{s['converged_at_sd']:.0f} | {s['final_reward']:.4f} ± "
-                     f"{s['final_reward_sd']:.4f} | {s['final_completion']:.3f} |")
-    lines.append("\nPer run (method, seed, episodes to converge, final reward): " + "; ".join(
-        f"{r['method']} {r['seed']} {r['converged_at']} {r['final_reward']:.4f}" for r in runs))
+                     f"{s['converged_at_sd']:.0f} | {s['reached_at']:.0f} ± "
+                     f"{s['reached_at_sd']:.0f} | {s['final_reward']:.4f} ± "
+                     f"{s['final_reward_sd']:.4f} | {s['final_completion']:.3f} "
+                     f"| {s['first_50_reward']:.4f} |")
+    lines.append("\nPer run (method, seed, settled, reached, final reward): " + "; ".join(
+        f"{r['method']} {r['seed']} {converged_at(r['rewards'])} {reached_at(r['rewards'])} "
+        f"{statistics.fmean(r['rewards'][-FINAL:]):.4f}" for r in runs))
     (out_dir / "convergence.md").write_text("\n".join(lines) + "\n")
     _plot(out_dir / "convergence.png", runs, scale)
     return result
