@@ -174,6 +174,7 @@ def run_allocation_benchmark(
         limit = time_limit_s if time_limit_s is not None else TIME_LIMITS[scale]
         ref = reference_time_s if reference_time_s is not None else REFERENCE_LIMITS[scale]
         rows += run_instance(scale, seed, chosen, limit, ref)
+    (out_dir / "allocation.json").write_text(json.dumps({"runs": rows}, indent=1, default=str))
     pools = run_pool_benchmark(pool_sizes, pool_seeds, progress=progress) if pool_seeds else []
     summary = summarise(rows)
     result: dict[str, Any] = {

@@ -20,7 +20,11 @@ SCALE = 100
 
 
 def giant_tour(problem: Problem, deadline: Deadline) -> list[int]:
-    """An open tour through all tasks, from the task nearest the first vehicle."""
+    """An open tour through all tasks, from the task nearest the first vehicle.
+
+    When the solver finds no tour within the budget (a loaded machine, a large
+    pool), the nearest-neighbour tour is returned instead.
+    """
     n = problem.n
     manager = pywrapcp.RoutingIndexManager(n + 1, 1, [n], [n])
     model = pywrapcp.RoutingModel(manager)
@@ -36,10 +40,22 @@ def giant_tour(problem: Problem, deadline: Deadline) -> list[int]:
         routing_enums_pb2.LocalSearchMetaheuristic.GUIDED_LOCAL_SEARCH)
     params.time_limit.FromMilliseconds(max(10, int(1000 * deadline.left())))
     solution = model.SolveWithParameters(params)
+    if solution is None:
+        return nearest_neighbour_tour(problem)
     index, tour = solution.Value(model.NextVar(model.Start(0))), []
     while not model.IsEnd(index):
         tour.append(manager.IndexToNode(index))
         index = solution.Value(model.NextVar(index))
+    return tour
+
+
+def nearest_neighbour_tour(problem: Problem) -> list[int]:
+    """The greedy tour from the first vehicle's start: always the nearest task left."""
+    here, left, tour = problem.n, set(range(problem.n)), []
+    while left:
+        here = min(left, key=lambda j: (problem.dist[here][j], j))
+        left.remove(here)
+        tour.append(here)
     return tour
 
 
