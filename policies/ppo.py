@@ -150,6 +150,10 @@ class PPOController:
                  near_miss_m: float = 1.5) -> None:
         if policy is None or isinstance(policy, (str, Path)):
             policy = load_policy(policy or DEFAULT_POLICY)
+        # One thread: a batch of tens of rows gains nothing from more, and on a busy
+        # machine torch's thread pool turns a 1 ms forward pass into hundreds of ms,
+        # which would stall the control tick.
+        torch.set_num_threads(1)
         self.policy = policy
         self.near_miss_m = near_miss_m
         self._history: dict[int, np.ndarray] = {}

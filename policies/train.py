@@ -294,14 +294,18 @@ class TrainingMonitor(BaseCallback):
                  "near-misses %.2f per episode", self.num_timesteps, len(eps), 100 * done,
                  100 * coll, near)
 
-    def evaluate(self, steps: int) -> dict[str, Any]:
-        assert isinstance(self.model, PPO)
-        vecnorm = self.model.get_env()
+    def evaluate(self, steps: int, model: PPO | None = None) -> dict[str, Any]:
+        """Task metrics of the current policy; ``model`` before learning has started."""
+        in_training = model is None
+        model = model or self.model
+        assert isinstance(model, PPO)
+        vecnorm = model.get_env()
         assert isinstance(vecnorm, VecNormalize)
-        figures = evaluate_policy(export_policy(self.model, vecnorm, self.cfg))
+        figures = evaluate_policy(export_policy(model, vecnorm, self.cfg))
         total = figures["all"]
-        for key in ("completion", "near_misses", "collisions", "mission_time_s"):
-            self.logger.record(f"eval/{key}", total[key])
+        if in_training:
+            for key in ("completion", "near_misses", "collisions", "mission_time_s"):
+                self.logger.record(f"eval/{key}", total[key])
         record = {"steps": steps, "wall_s": time.monotonic() - self.started, **figures}
         with (self.run_dir / "eval.jsonl").open("a") as f:
             f.write(json.dumps(record) + "\n")
@@ -309,7 +313,7 @@ class TrainingMonitor(BaseCallback):
                  -total["mission_time_s"])
         if self.best_score is None or score > self.best_score:
             self.best_score = score
-            export_policy(self.model, vecnorm, self.cfg).save(
+            export_policy(model, vecnorm, self.cfg).save(
                 self.run_dir / "best" / "ppo_swarm",
                 {"steps": steps, "seed": self.cfg.seed, "evaluation": {"ppo": figures},
                  "config": asdict(self.cfg), "note": "best periodic evaluation so far"})
@@ -361,6 +365,11 @@ def train(cfg: TrainConfig, run_dir: Path, resume: bool = False,
     else:
         cfg_file.write_text(json.dumps(asdict(cfg), indent=1))
     command = command or "swarmlink train controller"
+    command_file = run_dir / "command.txt"
+    if resume and command_file.is_file():
+        command = f"{command_file.read_text().strip()}  (resumed: {command})"
+    elif not resume:
+        command_file.write_text(command + "\n")
     venv = make_vec_env(cfg)
     ck = run_dir / "checkpoints"
     start_steps = 0
@@ -390,10 +399,11 @@ def train(cfg: TrainConfig, run_dir: Path, resume: bool = False,
     cloned: dict[str, float] = {}
     callbacks: list[BaseCallback] = [monitor]
     if cfg.bc_steps and start_steps == 0:
-        cloned = behaviour_clone(model, env, cfg)
-        save_checkpoint(model, run_dir, 0, time.monotonic() - started)
+        if not (resume and (ck / "latest.zip").is_file()):
+            cloned = behaviour_clone(model, env, cfg)
+            save_checkpoint(model, run_dir, 0, time.monotonic() - started)
         if eval_policy:
-            monitor.evaluate(0)
+            monitor.evaluate(0, model)
         callbacks.append(CriticWarmup(cfg.critic_warmup_rollouts))
     remaining = max(0, cfg.total_steps - start_steps)
     if remaining:
@@ -401,7 +411,7 @@ def train(cfg: TrainConfig, run_dir: Path, resume: bool = False,
                     tb_log_name="ppo")
     wall = time.monotonic() - started
     save_checkpoint(model, run_dir, model.num_timesteps, prior_wall + wall)
-    final = monitor.evaluate(model.num_timesteps) if eval_policy else {}
+    final = monitor.evaluate(model.num_timesteps, model) if eval_policy else {}
     policy = export_policy(model, env, cfg)
     meta = {
         "command": command,
@@ -443,8 +453,11 @@ def export_checkpoint(run_dir: Path, ship: bool = False, command: str | None = N
         vecnorm = pickle.load(f)
     policy = export_policy(model, vecnorm, cfg)
     state = json.loads((ck / "latest.json").read_text())
+    started_by = run_dir / "command.txt"
     meta = {
-        "command": command or "swarmlink train controller",
+        "command": (started_by.read_text().strip() if started_by.is_file()
+                    else "swarmlink train controller"),
+        "exported_with": command,
         "steps": int(model.num_timesteps),
         "seed": cfg.seed,
         "config": asdict(cfg),

@@ -16,8 +16,8 @@ from fastapi import FastAPI
 from fastapi.staticfiles import StaticFiles
 
 from missions.allocators import allocator_names
+from policies import make_controller
 from server.api import live, missions, plans, vehicles
-from server.control import make_controller
 from server.mavlink.commands import Commander
 from server.mavlink.link import MavlinkLink
 from server.mavlink.tlog import TlogWriter, tlog_path
@@ -50,8 +50,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         await link.open(settings.mavlink)
         commander = Commander(link, registry, settings.command_timeout_s, settings.command_retries)
         service = MissionService(
-            settings, store, registry, commander, make_controller(settings.controller)
+            settings, store, registry, commander,
+            make_controller(settings.controller, settings.near_miss_m),
         )
+        log.info("controller: %s", settings.controller)
         app.state.settings, app.state.registry, app.state.service = settings, registry, service
         app.state.link = link
         beat = asyncio.get_running_loop().create_task(_heartbeats(commander))

@@ -48,6 +48,17 @@ def _add_serve(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     )
     p.add_argument("--data-dir", type=Path, help="where the SQLite database lives (default ./data)")
     p.add_argument("--database-url", help="SQLAlchemy URL instead of the SQLite file")
+    p.add_argument(
+        "--controller",
+        choices=("ppo", "orca", "guidance"),
+        help="setpoint controller (default ppo: the shipped learned policy)",
+    )
+    p.add_argument(
+        "--near-miss",
+        type=float,
+        help="near-miss distance [m] for the separation figures and the PPO policy "
+        "(default 1.5; 0.3 for nano quads)",
+    )
     p.add_argument("--log-level", default="INFO")
     p.add_argument("--log-style", choices=("plain", "json"), default="plain")
     p.set_defaults(func=_serve)
@@ -78,6 +89,8 @@ def _serve(args: argparse.Namespace) -> int:
             data_dir=args.data_dir,
             database_url=args.database_url,
             log_style=args.log_style,
+            controller=args.controller,
+            near_miss_m=args.near_miss,
         )
         _probe_udp(settings.mavlink)
     except (ValidationError, OSError, ValueError) as exc:

@@ -15,7 +15,7 @@ from fastapi.responses import JSONResponse
 
 from missions.allocators import allocate, allocator_names
 from missions.model import Mission
-from server.control.base import Controller
+from policies.base import Controller
 from server.execution.executor import Executor, cancel_and_wait
 from server.execution.progress import MissionProgress
 from server.mavlink.commands import Commander

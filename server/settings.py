@@ -52,9 +52,27 @@ class Settings(BaseSettings):
     default_allocator: str = Field(
         "hungarian", description="Allocator used when a mission names none."
     )
-    controller: str = Field("guidance", description="Setpoint controller: 'guidance'.")
+    controller: str = Field(
+        "ppo", description="Setpoint controller: 'ppo' (the shipped policy), 'orca', 'guidance'."
+    )
+    near_miss_m: float = Field(
+        1.5,
+        gt=0,
+        le=50,
+        description="Two airborne vehicles closer than this count as a near-miss [m, centre to "
+        "centre]; the PPO policy keeps its spacing by it (1.5 for quads, 0.3 for nano quads).",
+    )
     tlog: bool = Field(True, description="Record inbound MAVLink to data_dir/tlogs/*.tlog.")
     log_style: str = Field("plain", pattern="^(plain|json)$", description="Log line format.")
+
+    @field_validator("controller")
+    @classmethod
+    def _known_controller(cls, value: str) -> str:
+        from policies import CONTROLLERS
+
+        if value not in CONTROLLERS:
+            raise ValueError(f"unknown controller {value!r}; known: {', '.join(CONTROLLERS)}")
+        return value
 
     @field_validator("mavlink")
     @classmethod

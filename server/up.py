@@ -34,6 +34,8 @@ from missions.model import Mission
 log = logging.getLogger(__name__)
 EXAMPLES = Path(missions.__file__).resolve().parent / "examples"
 DEFAULT_MISSION = EXAMPLES / "waypoints_6x20.json"
+NEAR_MISS_M = {"quad": 1.5, "nano": 0.3}
+"""Near-miss distance per airframe [m], passed to the server."""
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 SERVER_STOP_S = 40.0
 """How long the server may take to land the fleet and exit before it is killed [s]."""
@@ -120,6 +122,13 @@ def add_up(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     )
     p.add_argument("--speedup", type=float, default=5.0, help="simulation speed-up over real time")
     p.add_argument("--method", default="hungarian", help="allocator (see `swarmlink allocators`)")
+    p.add_argument(
+        "--controller",
+        choices=("ppo", "orca", "guidance"),
+        default="ppo",
+        help="setpoint controller: ppo = the shipped learned policy, orca = reciprocal "
+        "velocity obstacles, guidance = straight lines",
+    )
     p.add_argument("--seed", type=int, default=0, help="allocator seed")
     p.add_argument("--model", choices=("quad", "nano"), default="quad", help="vehicle model")
     p.add_argument("--http-port", type=int, default=8765, help="server HTTP port")
@@ -230,6 +239,10 @@ def _start_children(
         f"udpin:127.0.0.1:{args.mavlink_port}",
         "--data-dir",
         str(data_dir),
+        "--controller",
+        args.controller,
+        "--near-miss",
+        str(NEAR_MISS_M[args.model]),
     ]
     children: Children = {}
     stack.callback(_stop_all, children)
@@ -364,5 +377,12 @@ def format_results(view: dict[str, Any]) -> str:
         f"{total:>10.1f}  {results.get('mission_time_s', 0):>8.1f}  "
         f"(mission time {results.get('mission_time_s', 0):.1f} s, "
         f"wall {results.get('wall_time_s', 0):.1f} s)"
+    )
+    sep = results.get("min_separation_m")
+    lines.append(
+        f"controller {results.get('controller') or '-'}: minimum separation "
+        + (f"{sep:.2f} m" if sep is not None else "-")
+        + f", near-misses {results.get('near_misses', '-')} "
+        f"(closer than {results.get('near_miss_m') or '-'} m)"
     )
     return "\n".join(lines)

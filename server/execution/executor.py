@@ -28,13 +28,14 @@ from typing import Any
 import numpy as np
 
 from missions.model import Mission
-from server.control.base import Controller, FleetObservation
+from policies.base import Controller, FleetObservation
 from server.execution.progress import (
     TERMINAL_PHASES,
     MissionProgress,
     TaskProgress,
     VehicleProgress,
 )
+from server.execution.separation import SeparationMonitor
 from server.mavlink.commands import Commander, CommandError
 from server.mavlink.vehicles import VehicleRegistry
 from server.settings import Settings
@@ -46,6 +47,8 @@ STANDOFF_M = 4.0
 OCCUPIED_MARGIN_M = 1.0
 """Another vehicle this close outside the radius still occupies the target [m]."""
 AIRBORNE = frozenset({"takeoff", "flying", "returning", "landing"})
+AVOID_ALT_M = 0.5
+"""Armed vehicles above this altitude are obstacles for the controller [m]."""
 
 EventSink = Callable[[MissionProgress, str, int | None, str | None, str], None]
 
@@ -72,6 +75,9 @@ class Executor:
         """Fly ``mission`` to the end (completed, failed or timed out), updating ``progress``."""
         wall0 = time.monotonic()
         progress.status = "running"
+        progress.controller = self.controller.name
+        progress.separation = SeparationMonitor(self.settings.near_miss_m)
+        self.controller.reset()
         self._event(progress, "started", None, None, f"{len(progress.vehicles)} vehicles")
         for v in progress.vehicles.values():
             if v.phase == "preflight":
@@ -192,17 +198,40 @@ class Executor:
         if not flying:
             return
         states = [self.registry.vehicles[v.vehicle_id] for v in flying]
-        obs = FleetObservation(
-            positions=np.array([s.position for s in states]),
-            velocities=np.array([s.velocity for s in states]),
-            targets=np.array([self._target(progress, v) for v in flying]),
-            max_speed_mps=np.array([v.cruise_speed_mps for v in flying]),
-        )
+        obs = self._observation(progress, flying, states)
         commands = self.controller.setpoints(obs)
         for v, state, cmd in zip(flying, states, commands, strict=True):
             self.commander.velocity(
                 v.vehicle_id, state.time_s, (float(cmd[0]), float(cmd[1]), float(cmd[2]))
             )
+
+    def _observation(
+        self, progress: MissionProgress, flying: list[VehicleProgress], states: list[Any]
+    ) -> FleetObservation:
+        """The controller's view: the flying vehicles, and every other airborne one to avoid."""
+        controlled = {v.vehicle_id for v in flying}
+        others = [
+            s for k, s in sorted(self.registry.vehicles.items())
+            if k not in controlled and s.position is not None and s.armed
+            and s.position[2] >= AVOID_ALT_M
+        ]
+        unstarted = sum(t.status in ("pending", "waiting") for t in progress.tasks.values())
+        return FleetObservation(
+            positions=np.array([s.position for s in states]),
+            velocities=np.array([s.velocity for s in states]),
+            targets=np.array([self._target(progress, v) for v in flying]),
+            max_speed_mps=np.array([v.cruise_speed_mps for v in flying]),
+            vehicle_ids=np.array([v.vehicle_id for v in flying]),
+            has_target=np.ones(len(flying), dtype=bool),
+            attitudes=np.array([s.attitude for s in states]),
+            body_rates=np.array([s.body_rates for s in states]),
+            available=np.full(len(flying), unstarted),
+            completed=np.array(
+                [sum(progress.tasks[t].status == "done" for t in v.route) for v in flying]
+            ),
+            obstacle_positions=np.array([s.position for s in others]).reshape(-1, 3),
+            obstacle_velocities=np.array([s.velocity for s in others]).reshape(-1, 3),
+        )
 
     def _advance_phase(
         self, mission: Mission, progress: MissionProgress, v: VehicleProgress
@@ -315,6 +344,13 @@ class Executor:
         return max(times, default=0.0)
 
     def _track(self, progress: MissionProgress) -> None:
+        airborne = {}
+        for v in progress.vehicles.values():
+            state = self.registry.vehicles.get(v.vehicle_id)
+            if state is not None and state.position is not None and v.phase in AIRBORNE:
+                airborne[v.vehicle_id] = state.position
+        if progress.separation is not None:
+            progress.separation.update(airborne)
         for v in progress.vehicles.values():
             state = self.registry.vehicles.get(v.vehicle_id)
             if (

@@ -12,6 +12,7 @@ from typing import Any
 
 from missions.model import Mission, Position
 from missions.plan import Plan
+from server.execution.separation import SeparationMonitor
 
 TERMINAL_PHASES = frozenset({"idle", "landed", "lost", "failed"})
 
@@ -79,6 +80,9 @@ class MissionProgress:
     """Mission time so far [s of vehicle time]."""
     wall_s: float = 0.0
     detail: str = ""
+    controller: str | None = None
+    """Name of the controller that flies the mission."""
+    separation: SeparationMonitor | None = None
 
     @classmethod
     def from_plan(cls, mission_id: int, mission: Mission, plan: Plan) -> MissionProgress:
@@ -126,6 +130,8 @@ class MissionProgress:
             "tasks_done": self.done,
             "tasks_total": len(self.tasks),
             "detail": self.detail,
+            "controller": self.controller,
+            **self.separation_summary(),
             "vehicles": {str(k): _public_vehicle(v) for k, v in self.vehicles.items()},
             "tasks": {k: asdict(t) for k, t in self.tasks.items()},
         }
@@ -155,7 +161,15 @@ class MissionProgress:
             "tasks_total": len(self.tasks),
             "mission_time_s": round(self.time_s, 2),
             "wall_time_s": round(self.wall_s, 2),
+            "controller": self.controller,
+            **self.separation_summary(),
         }
+
+    def separation_summary(self) -> dict[str, Any]:
+        """Minimum separation and near-misses so far (None before the flight starts)."""
+        if self.separation is None:
+            return {"min_separation_m": None, "near_misses": None, "near_miss_m": None}
+        return self.separation.summary()
 
 
 def _public_vehicle(v: VehicleProgress) -> dict[str, Any]:

@@ -47,6 +47,10 @@ class VehicleState:
     """Velocity [m/s; ENU]."""
     time_s: float = 0.0
     """Vehicle clock of the latest position [s since its boot]."""
+    attitude: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    """Roll, pitch, yaw [rad] of the FRD body in NED, as ATTITUDE reports them."""
+    body_rates: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    """Body rates [rad/s; FRD], as ATTITUDE reports them."""
     lat_deg: float | None = None
     lon_deg: float | None = None
     battery_pct: int | None = None
@@ -85,6 +89,7 @@ class VehicleRegistry:
             "LOCAL_POSITION_NED": self._local_position,
             "GLOBAL_POSITION_INT": self._global_position,
             "SYS_STATUS": self._sys_status,
+            "ATTITUDE": self._attitude,
         }
 
     def handle(self, msg: mavlink2.MAVLink_message, addr: Address) -> None:
@@ -142,6 +147,10 @@ class VehicleRegistry:
     def _global_position(self, state: VehicleState, msg: mavlink2.MAVLink_message) -> None:
         state.lat_deg = msg.lat / 1e7
         state.lon_deg = msg.lon / 1e7
+
+    def _attitude(self, state: VehicleState, msg: mavlink2.MAVLink_message) -> None:
+        state.attitude = (msg.roll, msg.pitch, msg.yaw)
+        state.body_rates = (msg.rollspeed, msg.pitchspeed, msg.yawspeed)
 
     def _sys_status(self, state: VehicleState, msg: mavlink2.MAVLink_message) -> None:
         state.battery_pct = msg.battery_remaining if msg.battery_remaining >= 0 else None

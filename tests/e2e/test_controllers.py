@@ -1,0 +1,58 @@
+"""Controllers flown through the real server over MAVLink: the shipped PPO policy and crossings.
+
+The crossing mission sends six vehicles in a row each to the point mirrored
+across the row, so every path crosses every other near the middle: the
+guidance law flies them through each other; the server's default controller
+(the shipped PPO policy) must keep them apart and still finish.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterator
+from pathlib import Path
+
+import httpx
+import pytest
+
+import missions
+from tests.e2e.conftest import Stack
+from tests.e2e.test_waypoint_mission import fly
+
+EXAMPLES = Path(missions.__file__).parent / "examples"
+
+
+@pytest.fixture
+def controller(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -> Iterator[str]:
+    """The server's controller, set through its environment before the stack starts."""
+    name = getattr(request, "param", "ppo")
+    monkeypatch.setenv("SWARMLINK_CONTROLLER", name)
+    yield name
+
+
+@pytest.mark.slow
+def test_example_mission_with_the_shipped_policy(controller: str, stack: Stack) -> None:
+    mission = json.loads((EXAMPLES / "waypoints_6x20.json").read_text())
+    with httpx.Client(base_url=stack.base, timeout=10) as client:
+        view = fly(stack, client, mission)
+    results = view["results"]
+    assert results["controller"] == "ppo"
+    assert results["tasks_done"] == 20
+    assert results["min_separation_m"] > 1.5 and results["near_misses"] == 0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("controller,expect_apart", [("ppo", True), ("guidance", False)],
+                         indirect=["controller"])
+def test_crossing_paths(controller: str, expect_apart: bool, stack: Stack) -> None:
+    mission = json.loads((EXAMPLES / "crossing_6.json").read_text())
+    with httpx.Client(base_url=stack.base, timeout=10) as client:
+        view = fly(stack, client, mission)
+    results = view["results"]
+    assert results["controller"] == controller and results["tasks_done"] == 6
+    if expect_apart:
+        assert results["near_misses"] == 0, results
+        assert results["min_separation_m"] >= results["near_miss_m"], results
+    else:
+        # The yardstick: without avoidance these paths do meet.
+        assert results["near_misses"] > 0, results
