@@ -202,7 +202,9 @@ def test_mtsp_refuses_chains() -> None:
 
 
 def test_mtsp_tour_then_split_on_large_pool() -> None:
-    plan = allocate(waypoint_pool(200, 5, 0), "mtsp", time_limit_s=1.0)
+    # mtsp has no iteration budget, and its giant tour gets 30% of the time: 3 s leaves it
+    # enough on a machine busy enough that 1 s did not.
+    plan = allocate(waypoint_pool(200, 5, 0), "mtsp", time_limit_s=3.0)
     assert plan.metrics["completion_rate"] == 1.0 and plan.metrics["constraints_ok"]
 
 
