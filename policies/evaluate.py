@@ -162,6 +162,11 @@ def run_evaluation(
     """
     _check(cfg)
     previous = _previous(out_dir, cfg) if keep else None
+    if previous and "ppo" in cfg.controllers:
+        current = policy_id(cfg.policy)
+        previous["runs"] = [
+            r for r in previous["runs"] if r["controller"] != "ppo" or r.get("policy_id") == current
+        ]
     scenarios = protocol(cfg)
     done = (
         {(r["name"], r["controller"], r["seed"]) for r in previous["runs"]} if previous else set()
@@ -171,10 +176,14 @@ def run_evaluation(
     )
     todo = [(sc, name, seed) for sc in scenarios for name in cfg.controllers
             for seed in range(cfg.seeds) if (sc.name, name, seed) not in done]  # fmt: skip
+    policy = policy_id(cfg.policy) if any(t[1] == "ppo" for t in todo) else None
     tracks: dict[str, Any] = {}
     if previous and previous["trajectories"]["scenario"] == plot_name:
         tracks.update(previous["trajectories"]["by_controller"])
     runs, new_tracks = _fly_all(todo, cfg, plot_name, progress)
+    for row in runs:
+        if row["controller"] == "ppo":
+            row["policy_id"] = policy
     runs = [*(previous["runs"] if previous else []), *runs]
     tracks.update(new_tracks)
     names = list(dict.fromkeys([*(r["name"] for r in runs), *(s.name for s in scenarios)]))
@@ -226,6 +235,23 @@ def _fly_all(
         for sim in sims.values():
             sim.close()
     return runs, tracks
+
+
+def policy_id(policy: str | Path | None) -> str:
+    """Short content hash of a PPO policy's weights (default: the shipped policy).
+
+    Runs of another policy are flown again under ``keep``, so a retrained
+    policy never inherits its predecessor's figures.
+    """
+    import hashlib
+
+    from policies.ppo import DEFAULT_POLICY, PolicyFileError
+
+    base = Path(policy) if policy is not None else DEFAULT_POLICY
+    weights = base.with_suffix(".pt")
+    if not weights.is_file():
+        raise PolicyFileError(f"policy file {weights} not found")
+    return hashlib.sha256(weights.read_bytes()).hexdigest()[:12]
 
 
 _MUST_MATCH = ("speed_nano_mps", "speed_quad_mps", "near_miss_m", "max_time_s")

@@ -12,6 +12,7 @@ from policies.evaluate import (
     METRIC_HEADER,
     WAYPOINT_COUNTS,
     EvalConfig,
+    policy_id,
     protocol,
     render_markdown,
     run_evaluation,
@@ -148,3 +149,31 @@ def test_keep_adds_flights_to_an_earlier_evaluation(tmp_path: Path) -> None:
     assert {s["controller"]: s["runs"] for s in merged["summary"]} == {"guidance": 2, "orca": 2}
     with pytest.raises(ValueError, match="max_time_s=2.0"):
         run_evaluation(tmp_path, replace(base, max_time_s=3.0), progress=False, keep=True)
+
+
+def _policy(path: Path, seed: int) -> Path:
+    """A PPO policy of the shipped shape with random weights, saved at ``path``."""
+    import numpy as np
+    import torch
+
+    from policies.observation import ActionSpec, ObservationSpec
+    from policies.ppo import ActorPolicy, actor_network
+
+    torch.manual_seed(seed)
+    spec = ObservationSpec()
+    ActorPolicy(actor_network(spec.size), spec, ActionSpec(), np.zeros(spec.size),
+                np.ones(spec.size)).save(path, {"steps": 0})  # fmt: skip
+    return path
+
+
+def test_keep_flies_ppo_again_when_the_policy_changed(tmp_path: Path) -> None:
+    first, second = _policy(tmp_path / "a" / "p", 0), _policy(tmp_path / "b" / "p", 1)
+    out = tmp_path / "out"
+    cfg = EvalConfig(scenarios=("swap-6",), controllers=("guidance", "ppo"), seeds=1,
+                     max_time_s=1.0, policy=str(first))  # fmt: skip
+    old = run_evaluation(out, cfg, progress=False)
+    new = run_evaluation(out, replace(cfg, policy=str(second)), progress=False, keep=True)
+    ids = {r["controller"]: r.get("policy_id") for r in new["runs"]}
+    assert len(new["runs"]) == 2 and ids["guidance"] is None
+    assert ids["ppo"] == policy_id(second) != policy_id(first)
+    assert new["runs"][0] == old["runs"][0]
