@@ -268,7 +268,6 @@ def run_controller_benchmark(
     """Measure everything in ``cfg``; write ``controller.json`` and ``controller.md``."""
     from tqdm import tqdm
 
-    _limit_torch_threads()
     before = machine_state()
     total = len(cfg.sizes) * cfg.blocks + len(cfg.controllers) * len(cfg.inference_sizes)
     with tqdm(total=total, disable=not progress, desc="bench controller") as bar:
@@ -292,15 +291,6 @@ def run_controller_benchmark(
     (out_dir / "controller.json").write_text(json.dumps(result, indent=2) + "\n")
     (out_dir / "controller.md").write_text(render_markdown(result))
     return result
-
-
-def _limit_torch_threads() -> None:
-    """As many torch threads as CPUs this process may run on (a pinned run gets one)."""
-    try:
-        import torch
-    except ImportError:
-        return
-    torch.set_num_threads(max(1, len(os.sched_getaffinity(0))))
 
 
 def _table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> list[str]:
