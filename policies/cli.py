@@ -143,6 +143,8 @@ def _train_controller(args: argparse.Namespace) -> int:
         eval_every=args.eval_every,
         bc_steps=args.bc_steps,
         critic_warmup_rollouts=args.critic_warmup,
+        learning_rate=args.learning_rate,
+        near_miss_penalty=args.near_miss_penalty,
     )
     run_dir = Path(args.resume) if args.resume else Path(args.out)
     try:
@@ -208,6 +210,13 @@ def add_train_subcommands(kinds: argparse._SubParsersAction) -> None:  # type: i
         type=int,
         default=0,
         help="vehicle-steps of ORCA demonstrations to clone the actor from before PPO",
+    )
+    p.add_argument("--learning-rate", type=float, default=3e-4, help="PPO learning rate")
+    p.add_argument(
+        "--near-miss-penalty",
+        type=float,
+        default=-1.0,
+        help="reward per neighbour inside the near-miss distance, per step",
     )
     p.add_argument(
         "--critic-warmup",

@@ -37,6 +37,7 @@ from policies.guidance import GuidanceController
 from policies.observation import ActionSpec, ObservationSpec
 from policies.pool import SMALL_BOUND
 from policies.ppo import DEFAULT_POLICY, NET_ARCH, ActorPolicy, PPOController, actor_network
+from policies.rewards import RewardConfig
 from policies.runner import EpisodeResult, run_episode, summarise
 from policies.scenarios import Scenario, antipodal_scenario, pool_scenario, scaled_bounds
 from policies.sim import SimConfig
@@ -77,6 +78,8 @@ class TrainConfig:
     (0: none). The demonstrations are flown with the teacher's action plus noise."""
     bc_epochs: int = 8
     bc_noise: float = 0.3
+    near_miss_penalty: float = -1.0
+    """Reward per neighbour inside the near-miss distance, per step (`RewardConfig.near_miss`)."""
     critic_warmup_rollouts: int = 0
     """After cloning, this many rollouts train only the critic (the actor is frozen)."""
     threads: int = 1
@@ -101,6 +104,7 @@ def make_vec_env(cfg: TrainConfig) -> VehicleVecEnv:
     for k, (model, n) in enumerate(parse_fleets(cfg.fleets)):
         env_cfg = EnvConfig(
             n_vehicles=n, sim=SimConfig(model=model, autopilot_hz=cfg.autopilot_hz),
+            reward=RewardConfig(near_miss=cfg.near_miss_penalty),
             observation=ObservationSpec(neighbours=cfg.neighbours),
             episode_len_sec=cfg.episode_len_sec,
         )
