@@ -180,17 +180,21 @@ def train_command(args: argparse.Namespace) -> str:
         "--out", str(args.out)])
 
 
+LEARNED = ("gmp_drl", "drl")
+"""The learned allocators (:data:`missions.training.METHODS`; torch loads only when training)."""
+TRAIN_FIRST_SEED = 1000
+"""Default first training scenario seed (:data:`missions.training.FIRST_SEED`)."""
+
+
 def add_train_subcommands(kinds: argparse._SubParsersAction) -> None:
     """Register ``allocator`` under the program's ``train`` group."""
-    from missions.training import FIRST_SEED, METHODS
-
     p = kinds.add_parser("allocator", help="train the weights of a learned allocator")
-    p.add_argument("--method", choices=list(METHODS), default="gmp_drl")
+    p.add_argument("--method", choices=LEARNED, default="gmp_drl")
     p.add_argument("--episodes", type=int, default=2000)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--scales", nargs="+", default=["small", "medium", "large"])
     p.add_argument("--instances", type=int, default=8, help="training missions per scale")
-    p.add_argument("--first-seed", type=int, default=FIRST_SEED,
+    p.add_argument("--first-seed", type=int, default=TRAIN_FIRST_SEED,
                    help="scenario seed of the first training mission")
     p.add_argument("--out", default="missions/trained",
                    help="directory for <method>.pt and <method>.json")

@@ -61,6 +61,13 @@ def test_train_allocator_command_writes_loadable_weights(
     assert plan.metrics["constraints_ok"]
 
 
+def test_cli_defaults_match_the_training_module() -> None:
+    from missions.training import FIRST_SEED, METHODS
+
+    assert set(cli_commands.LEARNED) == set(METHODS)
+    assert cli_commands.TRAIN_FIRST_SEED == FIRST_SEED
+
+
 def test_train_allocator_refuses_bad_episodes(capsys: pytest.CaptureFixture[str]) -> None:
     assert cli_commands.main(["train", "allocator", "--episodes", "0"]) == 2
     assert "episodes" in capsys.readouterr().err
