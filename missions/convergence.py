@@ -45,7 +45,10 @@ METHODS = {"drl": False, "gmp_drl": True}
 
 def converged_at(rewards: Sequence[float], window: int = WINDOW, final: int = FINAL,
                  tolerance: float = TOLERANCE) -> int:
-    """First episode (1-based count) from which the moving mean stays near the final reward."""
+    """First episode (1-based count) from which the moving mean stays near the final reward.
+
+    ``len(rewards) + 1`` when even the last window is outside the band (not settled).
+    """
     r = np.asarray(rewards, dtype=float)
     if len(r) < window:
         return len(r)
@@ -118,7 +121,9 @@ def _summary(runs: list[dict[str, Any]]) -> dict[str, dict[str, float]]:
         final = [statistics.fmean(r["rewards"][-FINAL:]) for r in group]
         done = [statistics.fmean(r["done_share"][-FINAL:]) for r in group]
         sd = statistics.stdev if len(group) > 1 else (lambda _: 0.0)
-        out[method] = {"runs": len(group), "converged_at": statistics.fmean(conv),
+        out[method] = {"runs": len(group), "unsettled": sum(
+                           c > len(r["rewards"]) for c, r in zip(conv, group, strict=True)),
+                       "converged_at": statistics.fmean(conv),
                        "converged_at_sd": sd(conv), "reached_at": statistics.fmean(reach),
                        "reached_at_sd": sd(reach), "final_reward": statistics.fmean(final),
                        "final_reward_sd": sd(final), "final_completion": statistics.fmean(done),
@@ -139,14 +144,15 @@ def _write(out_dir: Path, runs: list[dict[str, Any]], scale: str, episodes: int,
              f"Convergence on `{scale}` ({episodes} episodes per run; seeds "
              f"{sorted({r['seed'] for r in runs})}). On the {WINDOW}-episode moving mean of the "
              f"cumulative reward: *settled* = first episode from which it stays within "
-             f"{TOLERANCE} of the final reward (mean of the last {FINAL} episodes); *reached* "
-             f"= first episode at which it comes within {TOLERANCE} of it.\n",
-             "| method | runs | episodes to settle | episodes to reach | final reward "
-             "| final completion | mean reward, first 50 episodes |",
-             "|---|---|---|---|---|---|---|"]
+             f"{TOLERANCE} of the final reward (mean of the last {FINAL} episodes; a run that "
+             f"never settles counts as {episodes} + 1); *reached* = first episode at which it "
+             f"comes within {TOLERANCE} of it.\n",
+             "| method | runs | episodes to settle | runs not settled | episodes to reach "
+             "| final reward | final completion | mean reward, first 50 episodes |",
+             "|---|---|---|---|---|---|---|---|"]
     for method, s in summary.items():
         lines.append(f"| {method} | {s['runs']:.0f} | {s['converged_at']:.0f} ± "
-                     f"{s['converged_at_sd']:.0f} | {s['reached_at']:.0f} ± "
+                     f"{s['converged_at_sd']:.0f} | {s['unsettled']} | {s['reached_at']:.0f} ± "
                      f"{s['reached_at_sd']:.0f} | {s['final_reward']:.4f} ± "
                      f"{s['final_reward_sd']:.4f} | {s['final_completion']:.3f} "
                      f"| {s['first_50_reward']:.4f} |")
