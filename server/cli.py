@@ -175,6 +175,9 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate = sub.add_parser("eval", help="evaluations (controller, ...)")
     eval_kinds = evaluate.add_subparsers(dest="eval_kind", required=True, metavar="KIND")
     policies_cli.add_eval_subcommands(eval_kinds)
+    from policies import scale_study
+
+    scale_study.add_eval_subcommands(eval_kinds)
     train = sub.add_parser("train", help="training (allocator, controller)")
     train_kinds = train.add_subparsers(dest="train_kind", required=True, metavar="KIND")
     missions_cli.add_train_subcommands(train_kinds)

@@ -1,0 +1,126 @@
+"""One policy for any fleet size: the controllers at 2 to 50 vehicles, both airframes.
+
+For every fleet size N and airframe, a waypoint pool of 3N waypoints in a
+volume whose area grows with N (so density stays comparable) and, for N > 1,
+an antipodal swap of N vehicles; each flown with every controller over a few
+seeds. Writes ``scale.md`` and ``scale.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import shlex
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from tqdm import tqdm
+
+from policies import make_controller
+from policies.pool import SMALL_BOUND
+from policies.runner import run_episode, summarise
+from policies.scenarios import Scenario, antipodal_scenario, pool_scenario, scaled_bounds
+from policies.sim import SimConfig
+
+SIZES = (2, 6, 12, 20, 50)
+SPEED_MPS = {"quad": 4.0, "nano": 2.0}
+SPACING_M = {"quad": 3.0, "nano": 0.8}
+
+
+def scale_scenarios(n: int, airframe: str, seed: int) -> list[Scenario]:
+    """The pool and (for N > 1) the swap of one fleet size and airframe."""
+    stretch = (3.0 if airframe == "quad" else 1.0) * math.sqrt(n / 6.0)
+    speed, spacing = SPEED_MPS[airframe], SPACING_M[airframe]
+    out = [pool_scenario(n, 3 * n, scaled_bounds(SMALL_BOUND, max(stretch, 0.8)), seed=seed,
+                         max_speed_mps=speed, spacing_m=spacing)]
+    if n > 1:
+        radius = max(10.0 if airframe == "quad" else 2.5, n * spacing / (2 * math.pi))
+        out.append(antipodal_scenario(n, radius, spacing_m=spacing, max_speed_mps=speed,
+                                      seed=seed))
+    return out
+
+
+def run_scale_study(out: Path, controllers: list[str], sizes: list[int], seeds: int,
+                    airframes: list[str], command: str) -> dict[str, Any]:
+    """Fly the study and write its table and JSON to ``out``."""
+    rows = []
+    jobs = [(a, n, s) for a in airframes for n in sizes for s in range(seeds)]
+    started = time.monotonic()
+    for airframe, n, seed in tqdm(jobs, desc="scale study", file=sys.stderr, unit="fleet"):
+        sim = SimConfig(model=airframe, autopilot_hz=240.0)
+        for scenario in scale_scenarios(n, airframe, seed):
+            for name in controllers:
+                ctrl = make_controller(name, sim.near_miss_distance_m)
+                r = run_episode(ctrl, scenario, sim, max_time_s=240.0, seed=seed)
+                rows.append({"airframe": airframe, "vehicles": n, "seed": seed,
+                             "family": scenario.name.split("-")[0], **r.as_dict()})
+    summary = []
+    for airframe in airframes:
+        for n in sizes:
+            for family in ("pool", "antipodal"):
+                for name in controllers:
+                    sel = [r for r in rows if r["airframe"] == airframe and r["vehicles"] == n
+                           and r["family"] == family and r["controller"] == name]
+                    if sel:
+                        summary.append({"airframe": airframe, "vehicles": n, "family": family,
+                                        "controller": name, **_summary(sel)})
+    result = {"command": command, "wall_s": round(time.monotonic() - started, 1),
+              "rows": rows, "summary": summary}
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "scale.json").write_text(json.dumps(result, indent=1) + "\n")
+    (out / "scale.md").write_text(render(result))
+    return result
+
+
+def _summary(rows: list[dict[str, Any]]) -> dict[str, float]:
+    from policies.runner import EpisodeResult
+
+    fields = EpisodeResult.__dataclass_fields__
+    results = [EpisodeResult(**{k: v for k, v in r.items() if k in fields}) for r in rows]
+    return summarise(results)
+
+
+def render(result: dict[str, Any]) -> str:
+    lines = [
+        "# One policy for any fleet size",
+        "",
+        f"Produced by `{result['command']}` in {result['wall_s']:.0f} s. Pools of 3N "
+        "waypoints in a volume growing with N; antipodal swaps of N vehicles. Means over the "
+        "seeds; min separation is the minimum, collisions the sum.",
+        "",
+        "| airframe | vehicles | scenario | controller | runs | completion % | time s | "
+        "distance m | min sep m | near-misses | collisions |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for s in result["summary"]:
+        lines.append(
+            f"| {s['airframe']} | {s['vehicles']} | {s['family']} | {s['controller']} | "
+            f"{s['runs']} | {100 * s['completion']:.1f} | {s['mission_time_s']:.1f} | "
+            f"{s['distance_m']:.1f} | {s['min_separation_m']:.2f} | {s['near_misses']:.1f} | "
+            f"{int(s['collisions'])} |")
+    return "\n".join(lines) + "\n"
+
+
+def _scale(args: argparse.Namespace) -> int:
+    command = "swarmlink " + shlex.join(sys.argv[sys.argv.index("eval"):]) \
+        if "eval" in sys.argv else "swarmlink eval scale"
+    run_scale_study(Path(args.out), args.controllers, args.sizes, args.seeds, args.airframes,
+                    command)
+    print((Path(args.out) / "scale.md").read_text(), end="")
+    return 0
+
+
+def add_eval_subcommands(kinds: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    """Register ``scale`` under the program's ``eval`` group."""
+    p = kinds.add_parser("scale", help="controllers at 2 to 50 vehicles, both airframes",
+                         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--out", default="benchmarks/controller")
+    p.add_argument("--controllers", nargs="+", default=["guidance", "orca", "ppo"],
+                   choices=["guidance", "orca", "ppo"])
+    p.add_argument("--sizes", nargs="+", type=int, default=list(SIZES))
+    p.add_argument("--seeds", type=int, default=2)
+    p.add_argument("--airframes", nargs="+", default=["quad", "nano"], choices=["quad", "nano"])
+    p.set_defaults(func=_scale)
