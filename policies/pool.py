@@ -58,9 +58,15 @@ def generate_pool(
     lo, hi = np.asarray(bounds[0], float), np.asarray(bounds[1], float)
     if n < 0 or np.any(hi < lo):
         raise ValueError(f"bad pool request: n={n}, bounds={bounds}")
-    volume = float(np.prod(np.maximum(hi - lo, 1e-3)))
-    # Random packing rarely beats ~0.6 of the cubic-lattice spacing: start no higher.
-    sep = min(min_separation_m, 0.6 * (volume / max(n, 1)) ** (1.0 / 3.0))
+    extent = hi - lo
+    spread = extent[extent > 1e-6]
+    if spread.size:
+        # Random packing rarely beats ~0.6 of the lattice spacing of the volume (or the
+        # area, for a flat bound such as start points at one altitude): start no higher.
+        lattice = (float(np.prod(spread)) / max(n, 1)) ** (1.0 / spread.size)
+        sep = min(min_separation_m, 0.6 * lattice)
+    else:
+        sep = 0.0
     while True:
         points = _sample_separated(n, lo, hi, sep, rng)
         if points is not None:
@@ -252,6 +258,8 @@ class WaypointPool:
                 self._finish(v, wp, Status.AVAILABLE)
                 self.failed[v] += 1
                 failed.append(int(v))
+                if self._fixed or cfg.mode == "mtsp":
+                    self._routes[v].insert(0, wp)  # back into its route, to be tried again
         return done, failed
 
     def _finish(self, vehicle: int, wp: int, status: Status) -> None:

@@ -111,3 +111,19 @@ def test_mtsp_mode_uses_the_missions_allocator() -> None:
 def test_unknown_mode_is_refused() -> None:
     with pytest.raises(ValueError, match="assignment mode"):
         WaypointPool(np.zeros((1, 3)), 1, PoolConfig(mode="nearest"))
+
+
+def test_flat_bounds_keep_the_asked_spacing() -> None:
+    flat = ((-20.0, -20.0, 5.0), (20.0, 20.0, 5.0))
+    pts = generate_pool(12, flat, 3.0, np.random.default_rng(0))
+    d = np.linalg.norm(pts[:, None] - pts[None], axis=2) + np.eye(12) * 1e9
+    assert d.min() >= 3.0 and np.all(pts[:, 2] == 5.0)
+
+
+def test_failed_claim_in_route_mode_is_tried_again() -> None:
+    pool = WaypointPool(np.array([[5.0, 0.0, 1.0]]), 1, PoolConfig(stagnation_s=1.0),
+                        routes=[[0]])
+    pool.assign(np.zeros((1, 3)), 0.0)
+    assert pool.update(np.zeros((1, 3)), 2.0) == ([], [0])
+    assert not pool.exhausted
+    assert pool.assign(np.zeros((1, 3)), 2.1) == [0] and pool.target[0] == 0
