@@ -7,7 +7,7 @@ fleet of any size is one batch.
 
 Layout (version `OBS_VERSION`), in this order:
 
-* own state: position / 20 m (3), roll, pitch, sin and cos of yaw (4),
+* own state: altitude / 20 m (1), roll, pitch, sin and cos of yaw (4),
   velocity / speed limit (3), body rates / 5 rad/s (3);
 * the last ``HISTORY`` actions, newest first (3 each);
 * waypoint: unit direction (3), log(1 + distance) (1), has-target (1),
@@ -31,10 +31,12 @@ import numpy as np
 from policies.base import FleetObservation
 from policies.guidance import guidance_velocity
 
-OBS_VERSION = 1
+OBS_VERSION = 2
+"""2: the own horizontal position is no longer observed (version 1 had it, and a policy
+learned to depend on where in the world it flew); only the altitude is."""
 HISTORY = 5
 """Actions remembered: 0.5 s at the 10 Hz control rate."""
-OWN_FEATURES = 13 + 3 * HISTORY + 7 + 3 + 2
+OWN_FEATURES = 11 + 3 * HISTORY + 7 + 3 + 2
 NEIGHBOUR_FEATURES = 10
 
 
@@ -100,7 +102,7 @@ def build_observation(
     avail = obs.available if obs.available is not None else np.zeros(n)
     done = obs.completed if obs.completed is not None else np.zeros(n)
     own = [
-        pos / 20.0,
+        pos[:, 2:3] / 20.0,
         att[:, 0:1], att[:, 1:2], np.sin(att[:, 2:3]), np.cos(att[:, 2:3]),
         vel / vmax[:, None],
         rates / 5.0,

@@ -73,7 +73,7 @@ def test_history_is_in_the_observation_newest_first() -> None:
     hist = np.zeros((2, HISTORY, 3))
     hist[0, 0] = [0.5, -0.5, 0.25]
     x = build_observation(obs, hist, 1.5, ObservationSpec())
-    assert x[0, 13:16] == pytest.approx([0.5, -0.5, 0.25])
+    assert x[0, 11:14] == pytest.approx([0.5, -0.5, 0.25])
 
 
 def test_zero_action_is_the_guidance_law_and_sum_is_clipped() -> None:
@@ -83,3 +83,13 @@ def test_zero_action_is_the_guidance_law_and_sum_is_clipped() -> None:
     v = spec.setpoints(obs, np.ones((4, 3)) * 5.0)  # out of range actions are clipped
     assert np.all(np.linalg.norm(v[:, :2], axis=1) <= 4.0 + 1e-9)
     assert np.all(np.abs(v[:, 2]) <= spec.max_vertical_mps + 1e-9)
+
+
+def test_observation_does_not_depend_on_where_the_fleet_is() -> None:
+    obs = _fleet(4)
+    shifted = FleetObservation(obs.positions + [250.0, -80.0, 0.0], obs.velocities,
+                               obs.targets + [250.0, -80.0, 0.0], obs.max_speed_mps)
+    spec = ObservationSpec()
+    a = build_observation(obs, np.zeros((4, HISTORY, 3)), 1.5, spec)
+    b = build_observation(shifted, np.zeros((4, HISTORY, 3)), 1.5, spec)
+    assert np.allclose(a, b, atol=1e-5)

@@ -53,7 +53,7 @@ def test_policy_for_another_layout_is_refused(trained: Path, tmp_path: Path) -> 
     (tmp_path / "p.json").write_text(json.dumps(meta))
     with pytest.raises(PolicyFileError, match="layout version 0"):
         load_policy(tmp_path / "p")
-    meta["observation"] = {"version": 1, "neighbours": 4, "size": 80}
+    meta["observation"] = {"version": 2, "neighbours": 4, "size": 78}
     (tmp_path / "p.json").write_text(json.dumps(meta))
     with pytest.raises(PolicyFileError, match="normalisation|weights"):
         load_policy(tmp_path / "p")
@@ -99,8 +99,6 @@ def test_fleet_spec_errors_name_the_bad_part() -> None:
         parse_fleets("quad:1,heli:2")
 
 
-@pytest.mark.skipif(not DEFAULT_POLICY.with_suffix(".pt").is_file(),
-                    reason="no shipped policy in this checkout yet")
 def test_shipped_policy_loads_and_matches_the_layout() -> None:
     policy = load_policy()
     assert policy.obs_spec == ObservationSpec(neighbours=policy.obs_spec.neighbours)
