@@ -3,8 +3,8 @@
 The server picks a controller by name and calls it once per control tick
 with the whole fleet (`policies.base.Controller`): ``guidance`` (straight at
 the waypoint), ``orca`` (guidance corrected by reciprocal velocity
-obstacles) and ``ppo`` (guidance plus the shipped PPO policy's learned
-correction, the default). Training, evaluation and benchmarks of them live
+obstacles, the server's default) and ``ppo`` (guidance plus the shipped PPO
+policy's learned correction). Training, evaluation and benchmarks of them live
 here too; this package imports `sitl` and `missions`, never `server`.
 """
 
@@ -12,8 +12,9 @@ from __future__ import annotations
 
 from policies.base import Controller, FleetObservation
 
-CONTROLLERS = ("ppo", "orca", "guidance")
-"""Names `make_controller` knows, the default first."""
+CONTROLLERS = ("orca", "ppo", "guidance")
+"""Names `make_controller` knows, the server's default first: the learned policy does not
+yet keep vehicles as far apart as ORCA (benchmarks/controller), so ORCA flies by default."""
 
 
 def make_controller(name: str, near_miss_m: float = 1.5) -> Controller:

@@ -51,7 +51,7 @@ def _add_serve(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     p.add_argument(
         "--controller",
         choices=("ppo", "orca", "guidance"),
-        help="setpoint controller (default ppo: the shipped learned policy)",
+        help="setpoint controller (default orca; ppo: the shipped learned policy)",
     )
     p.add_argument(
         "--near-miss",

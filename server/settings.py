@@ -53,7 +53,9 @@ class Settings(BaseSettings):
         "hungarian", description="Allocator used when a mission names none."
     )
     controller: str = Field(
-        "ppo", description="Setpoint controller: 'ppo' (the shipped policy), 'orca', 'guidance'."
+        "orca",
+        description="Setpoint controller: 'orca' (reciprocal avoidance), 'ppo' (the shipped "
+        "learned policy, not yet as safe as orca), 'guidance' (no avoidance).",
     )
     near_miss_m: float = Field(
         1.5,

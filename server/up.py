@@ -125,9 +125,10 @@ def add_up(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument(
         "--controller",
         choices=("ppo", "orca", "guidance"),
-        default="ppo",
-        help="setpoint controller: ppo = the shipped learned policy, orca = reciprocal "
-        "velocity obstacles, guidance = straight lines",
+        default="orca",
+        help="setpoint controller: orca = guidance corrected by reciprocal velocity "
+        "obstacles, ppo = the shipped learned policy (keeps vehicles apart less well than "
+        "orca so far; see benchmarks/controller), guidance = straight lines",
     )
     p.add_argument("--seed", type=int, default=0, help="allocator seed")
     p.add_argument("--model", choices=("quad", "nano"), default="quad", help="vehicle model")
