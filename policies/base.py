@@ -13,6 +13,9 @@ from typing import Protocol
 
 import numpy as np
 
+NEAR_MISS_M = {"quad": 1.5, "nano": 0.3}
+"""Default near-miss distance per airframe [m, centre to centre]."""
+
 
 def _zeros3(n: int) -> np.ndarray:
     return np.zeros((n, 3))

@@ -21,13 +21,11 @@ from dataclasses import dataclass, field
 import numpy as np
 import pybullet as p
 
+from policies.base import NEAR_MISS_M
 from sitl.autopilot import Autopilot, Target
-from sitl.frames import flu_to_frd
+from sitl.frames import flu_to_frd, rot_enu_flu_to_euler_ned_frd
 from sitl.physics import PhysicsVariant, World, control_ratio
 from sitl.vehicle_models import MODELS, VehicleModel
-
-NEAR_MISS_M = {"quad": 1.5, "nano": 0.3}
-"""Default near-miss distance per airframe [m, centre to centre]."""
 
 
 @dataclass(frozen=True)
@@ -94,18 +92,6 @@ class SafetyLog:
     contact_pairs: set[tuple[int, int]] = field(default_factory=set)
 
 
-def euler_ned_frd(rot: list[float]) -> tuple[float, float, float]:
-    """(roll, pitch, yaw) [rad] of the FRD body in NED from the FLU-in-ENU rotation matrix.
-
-    The closed form of `sitl.frames.quat_enu_flu_to_euler_ned_frd` (tested
-    against it), cheap enough for every telemetry sample of every vehicle.
-    """
-    roll = math.atan2(rot[7], rot[8])
-    pitch = math.asin(max(-1.0, min(1.0, rot[6])))
-    yaw = math.atan2(rot[0], rot[3])
-    return (roll, pitch, yaw)
-
-
 class SwarmSim:
     """N vehicles of one airframe in one PyBullet world, stepped per control tick.
 
@@ -138,6 +124,8 @@ class SwarmSim:
         self.safety = SafetyLog()
         self._samples: list[tuple[float, np.ndarray]] = []
         self._latency_s = 0.0
+        self._now = self._sample()
+        """The state at the end of the latest tick (as `_sample` lays it out)."""
         self.distance_m = np.zeros(n_vehicles)
         self._last_pos = np.zeros((n_vehicles, 3))
 
@@ -172,7 +160,8 @@ class SwarmSim:
         self.safety = SafetyLog()
         self.distance_m = np.zeros(self.n)
         self._last_pos = self.positions()
-        self._samples = [(0.0, self._sample())]
+        self._now = self._sample()
+        self._samples = [(0.0, self._now)]
 
     # --- stepping --------------------------------------------------------------------
 
@@ -192,6 +181,8 @@ class SwarmSim:
             self._check_safety()
             if (k + 1) % self.telemetry_every == 0:
                 self._samples.append((self.time_s, self._sample()))
+        last_t, last = self._samples[-1]
+        self._now = last if last_t == self.time_s else self._sample()
         pos = self.positions()
         self.distance_m += np.linalg.norm(pos - self._last_pos, axis=1)
         self._last_pos = pos
@@ -242,7 +233,7 @@ class SwarmSim:
         rows = []
         for i in range(self.n):
             s = self.world.state(i)
-            rows.append((*s.position, *s.velocity, *euler_ned_frd(s.rot),
+            rows.append((*s.position, *s.velocity, *rot_enu_flu_to_euler_ned_frd(s.rot),
                          *flu_to_frd(s.p, s.q, s.r)))
         return np.array(rows)
 
@@ -261,13 +252,13 @@ class SwarmSim:
 
     def tilt_exceeded(self, limit_rad: float = math.pi / 4) -> np.ndarray:
         """(N,) bool: |roll| or |pitch| beyond ``limit_rad`` (true state)."""
-        att = self._sample()[:, 6:8]
+        att = self._now[:, 6:8]
         return np.any(np.abs(att) > limit_rad, axis=1)
 
     def crashed(self) -> np.ndarray:
         """(N,) bool: on the ground or flipped past 80 degrees."""
-        att = self._sample()[:, 6:8]
-        z = self.positions()[:, 2]
+        att = self._now[:, 6:8]
+        z = self._now[:, 2]
         return (z < 0.05) | np.any(np.abs(att) > math.radians(80.0), axis=1)
 
     def close(self) -> None:

@@ -30,12 +30,11 @@ from tqdm import tqdm
 
 import missions
 from missions.model import Mission
+from policies.base import NEAR_MISS_M
 
 log = logging.getLogger(__name__)
 EXAMPLES = Path(missions.__file__).resolve().parent / "examples"
 DEFAULT_MISSION = EXAMPLES / "waypoints_6x20.json"
-NEAR_MISS_M = {"quad": 1.5, "nano": 0.3}
-"""Near-miss distance per airframe [m], passed to the server."""
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 SERVER_STOP_S = 40.0
 """How long the server may take to land the fleet and exit before it is killed [s]."""

@@ -86,6 +86,17 @@ def quat_enu_flu_to_euler_ned_frd(qx: float, qy: float, qz: float, qw: float) ->
     return (float(roll), float(pitch), wrap_pi(float(yaw)))
 
 
+def rot_enu_flu_to_euler_ned_frd(rot: list[float]) -> Vec3:
+    """`quat_enu_flu_to_euler_ned_frd` from the row-major FLU-in-ENU rotation matrix.
+
+    Closed form, cheap enough for every telemetry sample of every vehicle.
+    """
+    roll = math.atan2(rot[7], rot[8])
+    pitch = math.asin(max(-1.0, min(1.0, rot[6])))
+    yaw = math.atan2(rot[0], rot[3])
+    return (roll, pitch, yaw)
+
+
 def euler_ned_frd_to_quat_enu_flu(
     roll: float, pitch: float, yaw: float
 ) -> tuple[float, float, float, float]:

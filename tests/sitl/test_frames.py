@@ -101,3 +101,17 @@ def test_heading_frame() -> None:
     # Facing east, "forward" is east and "right" is south.
     assert heading_to_local_ned(1.0, 0.0, 0.5, math.pi / 2) == pytest.approx((0.0, 1.0, 0.5))
     assert heading_to_local_ned(0.0, 1.0, 0.0, math.pi / 2) == pytest.approx((-1.0, 0.0, 0.0))
+
+
+def test_closed_form_euler_from_rotation_matrix_agrees_with_the_quaternion_path() -> None:
+    import numpy as np
+    from scipy.spatial.transform import Rotation
+
+    from sitl.frames import rot_enu_flu_to_euler_ned_frd
+    from sitl.physics import _quat_to_rot
+
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        q = Rotation.from_euler("xyz", rng.uniform([-1.2, -1.2, -3.1], [1.2, 1.2, 3.1])).as_quat()
+        assert rot_enu_flu_to_euler_ned_frd(_quat_to_rot(*q)) == pytest.approx(
+            quat_enu_flu_to_euler_ned_frd(*q), abs=1e-9)
