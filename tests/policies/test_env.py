@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import time
 
 import numpy as np
 import pytest
@@ -19,19 +18,16 @@ def test_env_passes_gymnasium_checks() -> None:
     env.close()
 
 
-def test_reset_reposes_bodies_fast_and_same_seed_same_episode() -> None:
+def test_reset_reposes_bodies_and_same_seed_same_episode() -> None:
     env = SwarmEnv(EnvConfig(n_vehicles=6), seed=3)
     body = env.sim.world.body_id(0)
     obs_a, _ = env.reset(seed=5)
     first = [env.step(np.zeros((6, 3)))[0] for _ in range(5)]
-    started = time.perf_counter()
     obs_b, _ = env.reset(seed=5)
-    reset_s = time.perf_counter() - started
     second = [env.step(np.zeros((6, 3)))[0] for _ in range(5)]
     assert env.sim.world.body_id(0) == body  # the world was not rebuilt
     assert np.array_equal(obs_a, obs_b)
     assert all(np.array_equal(a, b) for a, b in zip(first, second, strict=True))
-    assert reset_s < 0.5  # generous; the benchmark measures the real figure
     env.close()
 
 

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 import pytest
@@ -237,16 +236,18 @@ def test_airframe_radii_and_bad_arguments() -> None:
         OrcaController(time_horizon_s=0.0)
 
 
-def test_fifty_vehicles_evaluate_in_a_few_milliseconds() -> None:
+def test_fifty_vehicles_get_bounded_finite_setpoints() -> None:
+    """Fifty vehicles in one call: every set-point finite and within its speed limits.
+
+    How long the call takes is measured by `swarmlink bench controller`, not here.
+    """
     rng = np.random.default_rng(1)
     n = 50
     pos = np.column_stack([rng.uniform(-15, 15, (n, 2)), rng.uniform(2, 4, n)])
     obs = _obs(pos, rng.uniform(-3, 3, (n, 3)), rng.uniform(-15, 15, (n, 3)))
     ctrl = OrcaController()
-    ctrl.setpoints(obs)
-    times = []
-    for _ in range(7):
-        t0 = time.perf_counter()
-        ctrl.setpoints(obs)
-        times.append(time.perf_counter() - t0)
-    assert sorted(times)[3] < 0.05
+    out = ctrl.setpoints(obs)
+    assert out.shape == (n, 3)
+    assert np.isfinite(out).all()
+    assert (np.linalg.norm(out[:, :2], axis=1) <= obs.max_speed_mps + 1e-6).all()
+    assert (np.abs(out[:, 2]) <= ctrl.max_vertical_mps + 1e-6).all()
