@@ -28,12 +28,9 @@ def make_controller(name: str, near_miss_m: float = 1.5) -> Controller:
 
         return GuidanceController()
     if name == "orca":
-        from policies.orca import ORCA_RADIUS_M, OrcaController
+        from policies.orca import OrcaController
 
-        # The radius follows the airframe: 1.8 m apart for the quad, 0.4 m for the nano.
-        radius = ORCA_RADIUS_M["quad"] * near_miss_m / 1.5 if near_miss_m >= 1.0 else \
-            ORCA_RADIUS_M["nano"] * near_miss_m / 0.3
-        return OrcaController(radius_m=radius)
+        return OrcaController.for_near_miss(near_miss_m)
     if name == "ppo":
         from policies.ppo import PPOController
 

@@ -145,6 +145,8 @@ def _train_controller(args: argparse.Namespace) -> int:
         critic_warmup_rollouts=args.critic_warmup,
         learning_rate=args.learning_rate,
         near_miss_penalty=args.near_miss_penalty,
+        action_base=args.action_base,
+        log_std_init=args.log_std_init,
     )
     run_dir = Path(args.resume) if args.resume else Path(args.out)
     try:
@@ -223,6 +225,17 @@ def add_train_subcommands(kinds: argparse._SubParsersAction) -> None:  # type: i
         type=int,
         default=0,
         help="rollouts after cloning that train only the critic",
+    )
+    p.add_argument(
+        "--action-base",
+        choices=["guidance", "orca"],
+        default="guidance",
+        help="what the learned correction is added to: the guidance law, or ORCA (a zero "
+        "correction then flies ORCA, and training improves on it)",
+    )
+    p.add_argument(
+        "--log-std-init", type=float, default=-0.8, help="initial log standard deviation of "
+        "the action noise while training"
     )
     p.add_argument("--checkpoint-every", type=int, default=100_000)
     p.add_argument("--eval-every", type=int, default=200_000)

@@ -123,6 +123,7 @@ class SwarmEnv(gym.Env):  # type: ignore[type-arg]
         self._prev_distance = np.full(self.n, np.nan)
         self._grace = 0
         self._fleet_obs: Any = None
+        self._base = np.zeros((self.n, 3))
         self.scenario: Scenario | None = None
 
     def reset(
@@ -148,8 +149,9 @@ class SwarmEnv(gym.Env):  # type: ignore[type-arg]
 
     def _observe(self) -> np.ndarray:
         self._fleet_obs = self.episode.observe()
+        self._base = self.config.action.base_velocity(self._fleet_obs, self.near_miss_m)
         return build_observation(self._fleet_obs, self._history, self.near_miss_m,
-                                 self.config.observation)
+                                 self.config.observation, self._base)
 
     def _distances(self, targets: np.ndarray) -> np.ndarray:
         pool = self.episode.pool
@@ -167,7 +169,7 @@ class SwarmEnv(gym.Env):  # type: ignore[type-arg]
         pool = self.episode.pool
         assert pool is not None and self._fleet_obs is not None
         action = np.asarray(action, dtype=float).reshape(self.n, 3)
-        setpoints = cfg.action.setpoints(self._fleet_obs, action)
+        setpoints = cfg.action.setpoints(self._fleet_obs, action, self._base)
         self._history = np.roll(self._history, 1, axis=1)
         self._history[:, 0] = np.clip(action, -1.0, 1.0)
         held = pool.target.copy()

@@ -12,7 +12,8 @@ Layout (version `OBS_VERSION`), in this order:
 * the last ``HISTORY`` actions, newest first (3 each);
 * waypoint: unit direction (3), log(1 + distance) (1), has-target (1),
   log(1 + available waypoints) (1), own completions / 10 (1);
-* the guidance velocity / speed limit (3);
+* the base velocity / speed limit (3): the guidance law's, or ORCA's for a
+  policy whose action corrects ORCA (`ActionSpec.base`);
 * airframe: speed limit / 10 m/s (1), near-miss distance [m] (1);
 * the K nearest other airborne vehicles, nearest first, each: relative
   position / scale (3), relative velocity / speed limit (3), distance / scale
@@ -25,11 +26,13 @@ Non-finite inputs become zeros and every feature is clipped to +-10.
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from functools import lru_cache
 
 import numpy as np
 
 from policies.base import FleetObservation
 from policies.guidance import guidance_velocity
+from policies.orca import OrcaController
 
 OBS_VERSION = 2
 """2: the own horizontal position is no longer observed (version 1 had it, and a policy
@@ -56,9 +59,17 @@ class ObservationSpec:
         return {"version": self.version, "neighbours": self.neighbours, "size": self.size}
 
 
+ACTION_BASES = ("guidance", "orca")
+
+
 @dataclass(frozen=True)
 class ActionSpec:
-    """How a normalised action in [-1, 1]^3 becomes a velocity correction [m/s]."""
+    """How a normalised action in [-1, 1]^3 becomes a velocity set-point [m/s].
+
+    The action is a bounded correction added to a base velocity: the guidance
+    law's (straight at the waypoint) or ORCA's (the guidance velocity already
+    corrected for the neighbours), so that a zero action flies that controller.
+    """
 
     horizontal_fraction: float = 1.0
     """Largest horizontal correction, as a fraction of the speed limit."""
@@ -66,15 +77,35 @@ class ActionSpec:
     """Largest vertical correction [m/s]."""
     max_vertical_mps: float = 2.0
     """Vertical set-point limit after the correction [m/s]."""
+    base: str = "guidance"
+    """What the correction is added to: one of `ACTION_BASES`."""
 
-    def setpoints(self, obs: FleetObservation, actions: np.ndarray) -> np.ndarray:
-        """Guidance + bounded correction, clipped to each vehicle's speed limits."""
+    def __post_init__(self) -> None:
+        if self.base not in ACTION_BASES:
+            raise ValueError(f"unknown action base {self.base!r}; known: "
+                             f"{', '.join(ACTION_BASES)}")
+
+    def base_velocity(self, obs: FleetObservation, near_miss_m: float) -> np.ndarray:
+        """(N, 3) base velocities [m/s; ENU]; ORCA's radius follows ``near_miss_m``."""
+        if self.base == "orca":
+            return _orca(near_miss_m, self.max_vertical_mps).setpoints(obs)
+        return guidance_velocity(obs, max_vertical_mps=self.max_vertical_mps)
+
+    def setpoints(self, obs: FleetObservation, actions: np.ndarray,
+                  base: np.ndarray | None = None, near_miss_m: float = 1.5) -> np.ndarray:
+        """Base + bounded correction, clipped to each vehicle's speed limits.
+
+        ``base`` is `base_velocity` when the caller has it already (it built the
+        observation from it); otherwise it is computed here.
+        """
         a = np.clip(np.nan_to_num(np.asarray(actions, dtype=float)), -1.0, 1.0)
         vmax = obs.max_speed_mps
         corr = np.empty_like(a)
         corr[:, :2] = a[:, :2] * (self.horizontal_fraction * vmax)[:, None]
         corr[:, 2] = a[:, 2] * self.vertical_mps
-        v = guidance_velocity(obs, max_vertical_mps=self.max_vertical_mps) + corr
+        if base is None:
+            base = self.base_velocity(obs, near_miss_m)
+        v = base + corr
         speed = np.linalg.norm(v[:, :2], axis=1)
         scale = np.where(speed > vmax, vmax / np.maximum(speed, 1e-9), 1.0)
         v[:, :2] *= scale[:, None]
@@ -82,13 +113,24 @@ class ActionSpec:
         return v
 
 
+@lru_cache(maxsize=8)
+def _orca(near_miss_m: float, max_vertical_mps: float) -> OrcaController:
+    """One (stateless) ORCA controller per airframe setting."""
+    return OrcaController.for_near_miss(near_miss_m, max_vertical_mps=max_vertical_mps)
+
+
 def build_observation(
     obs: FleetObservation,
     history: np.ndarray,
     near_miss_m: float,
     spec: ObservationSpec,
+    base: np.ndarray | None = None,
 ) -> np.ndarray:
-    """(N, spec.size) float32 observations; ``history`` is (N, HISTORY, 3), newest first."""
+    """(N, spec.size) float32 observations; ``history`` is (N, HISTORY, 3), newest first.
+
+    ``base`` is the velocity the action corrects (`ActionSpec.base_velocity`);
+    None means the guidance law's.
+    """
     obs = _finite(obs)
     n = len(obs)
     vmax = np.maximum(np.asarray(obs.max_speed_mps, dtype=float), 0.1)
@@ -109,7 +151,7 @@ def build_observation(
         history.reshape(n, -1),
         unit, np.log1p(np.where(has, dist, 0.0))[:, None], has[:, None].astype(float),
         np.log1p(np.asarray(avail, float))[:, None], np.asarray(done, float)[:, None] / 10.0,
-        guidance_velocity(obs) / vmax[:, None],
+        (guidance_velocity(obs) if base is None else np.asarray(base, float)) / vmax[:, None],
         (vmax / 10.0)[:, None], np.full((n, 1), near_miss_m),
     ]
     neigh = _neighbour_features(obs, vmax, 4.0 * near_miss_m, spec.neighbours)

@@ -32,7 +32,7 @@ import math
 
 import numpy as np
 
-from policies.base import FleetObservation
+from policies.base import NEAR_MISS_M, FleetObservation
 from policies.guidance import guidance_velocity
 
 ORCA_RADIUS_M: dict[str, float] = {"quad": 0.9, "nano": 0.2}
@@ -110,6 +110,17 @@ class OrcaController:
                 f"known: {', '.join(sorted(ORCA_RADIUS_M))}"
             )
         return cls(radius_m=ORCA_RADIUS_M[airframe], **kwargs)  # type: ignore[arg-type]
+
+    @classmethod
+    def for_near_miss(cls, near_miss_m: float, **kwargs: float) -> OrcaController:
+        """The controller whose radius follows an airframe's near-miss distance.
+
+        The radius scales with it from the airframe's own (1.5 m quad -> 0.9 m,
+        0.3 m nano -> 0.2 m), so a stricter near-miss setting keeps vehicles further apart.
+        """
+        airframe = "quad" if near_miss_m >= 1.0 else "nano"
+        scale = near_miss_m / NEAR_MISS_M[airframe]
+        return cls(radius_m=ORCA_RADIUS_M[airframe] * scale, **kwargs)  # type: ignore[arg-type]
 
     def reset(self) -> None:
         """Stateless: nothing to forget."""

@@ -9,8 +9,8 @@ clear error and never flown.
 
 `PPOController` evaluates every vehicle in one batched forward pass: each
 vehicle's observation (`policies.observation`) is one row, the network's
-mean action is the vehicle's velocity correction, added to its guidance
-velocity. It keeps each vehicle's last actions by vehicle id.
+mean action is the vehicle's velocity correction, added to its base velocity
+(the guidance law's, or ORCA's, as the policy's `ActionSpec.base` says). It keeps each vehicle's last actions by vehicle id.
 """
 
 from __future__ import annotations
@@ -130,7 +130,10 @@ def load_policy(path: Path | str = DEFAULT_POLICY) -> ActorPolicy:
     except (RuntimeError, KeyError, ValueError, OSError) as exc:
         raise PolicyFileError(f"{weights_file}: weights do not fit the network "
                               f"({str(exc).splitlines()[0]})") from None
-    action = ActionSpec(**meta.get("action", {}))
+    try:
+        action = ActionSpec(**meta.get("action", {}))
+    except (TypeError, ValueError) as exc:
+        raise PolicyFileError(f"{meta_file}: bad action scaling ({exc})") from None
     return ActorPolicy(network, spec, action, mean, var, float(norm.get("clip_obs", 10.0)),
                        float(norm.get("epsilon", 0.0)) or 1e-8, meta)
 
@@ -167,10 +170,12 @@ class PPOController:
             return np.zeros((0, 3))
         ids = obs.vehicle_ids if obs.vehicle_ids is not None else np.arange(n)
         history = np.stack([self._history.get(int(i), np.zeros((HISTORY, 3))) for i in ids])
-        x = build_observation(obs, history, self.near_miss_m, self.policy.obs_spec)
+        spec = self.policy.action_spec
+        base = spec.base_velocity(obs, self.near_miss_m)
+        x = build_observation(obs, history, self.near_miss_m, self.policy.obs_spec, base)
         actions = self.policy.act(x)
         for i, vid in enumerate(ids):
             h = np.roll(history[i], 1, axis=0)
             h[0] = actions[i]
             self._history[int(vid)] = h
-        return self.policy.action_spec.setpoints(obs, actions)
+        return spec.setpoints(obs, actions, base)

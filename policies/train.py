@@ -82,6 +82,9 @@ class TrainConfig:
     """Reward per neighbour inside the near-miss distance, per step (`RewardConfig.near_miss`)."""
     critic_warmup_rollouts: int = 0
     """After cloning, this many rollouts train only the critic (the actor is frozen)."""
+    action_base: str = "guidance"
+    """What the learned correction is added to (`ActionSpec.base`): ``guidance``, or
+    ``orca`` so that the untrained policy (mean action near zero) already flies ORCA."""
     threads: int = 1
     """torch threads: one, since more threads thrash on a shared 2-core machine."""
     net_arch: list[int] = field(default_factory=lambda: list(NET_ARCH))
@@ -107,6 +110,7 @@ def make_vec_env(cfg: TrainConfig) -> VehicleVecEnv:
             reward=RewardConfig(near_miss=cfg.near_miss_penalty),
             observation=ObservationSpec(neighbours=cfg.neighbours),
             episode_len_sec=cfg.episode_len_sec,
+            action=ActionSpec(base=cfg.action_base),
         )
         envs.append(SwarmEnv(env_cfg, seed=cfg.seed * 1000 + k))
     return VehicleVecEnv(envs)
@@ -152,17 +156,15 @@ def export_policy(model: PPO, vecnorm: VecNormalize, cfg: TrainConfig) -> ActorP
     for dst, src in zip(mine, [*linears, model.policy.action_net], strict=True):
         dst.load_state_dict(src.state_dict())
     rms = vecnorm.obs_rms
-    return ActorPolicy(net, spec, ActionSpec(), np.asarray(rms.mean), np.asarray(rms.var),
+    return ActorPolicy(net, spec, ActionSpec(base=cfg.action_base), np.asarray(rms.mean), np.asarray(rms.var),
                        vecnorm.clip_obs, vecnorm.epsilon)
 
 
 def teacher_actions(env: SwarmEnv, teacher: Any) -> np.ndarray:
     """(N, 3) normalised actions that make ``env``'s set-points equal the ``teacher``'s."""
-    from policies.guidance import guidance_velocity
-
     obs = env._fleet_obs
     spec = env.config.action
-    corr = teacher.setpoints(obs) - guidance_velocity(obs, max_vertical_mps=spec.max_vertical_mps)
+    corr = teacher.setpoints(obs) - spec.base_velocity(obs, env.near_miss_m)
     scale = np.stack([spec.horizontal_fraction * obs.max_speed_mps] * 2
                      + [np.full(len(obs), spec.vertical_mps)], axis=1)
     return np.clip(corr / scale, -1.0, 1.0)
@@ -402,13 +404,14 @@ def train(cfg: TrainConfig, run_dir: Path, resume: bool = False,
     baseline = evaluate_policy(None) if eval_policy else {}
     cloned: dict[str, float] = {}
     callbacks: list[BaseCallback] = [monitor]
-    if cfg.bc_steps and start_steps == 0:
-        if not (resume and (ck / "latest.zip").is_file()):
+    if start_steps == 0:
+        if cfg.bc_steps and not (resume and (ck / "latest.zip").is_file()):
             cloned = behaviour_clone(model, env, cfg)
             save_checkpoint(model, run_dir, 0, time.monotonic() - started)
-        if eval_policy:
+        if eval_policy:  # the starting point competes for "best" too
             monitor.evaluate(0, model)
-        callbacks.append(CriticWarmup(cfg.critic_warmup_rollouts))
+        if cfg.critic_warmup_rollouts:
+            callbacks.append(CriticWarmup(cfg.critic_warmup_rollouts))
     remaining = max(0, cfg.total_steps - start_steps)
     if remaining:
         model.learn(total_timesteps=remaining, callback=callbacks, reset_num_timesteps=False,

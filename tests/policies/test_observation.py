@@ -7,6 +7,7 @@ import pytest
 
 from policies.base import FleetObservation
 from policies.guidance import guidance_velocity
+from policies.orca import OrcaController
 from policies.observation import (
     HISTORY,
     NEIGHBOUR_FEATURES,
@@ -83,6 +84,26 @@ def test_zero_action_is_the_guidance_law_and_sum_is_clipped() -> None:
     v = spec.setpoints(obs, np.ones((4, 3)) * 5.0)  # out of range actions are clipped
     assert np.all(np.linalg.norm(v[:, :2], axis=1) <= 4.0 + 1e-9)
     assert np.all(np.abs(v[:, 2]) <= spec.max_vertical_mps + 1e-9)
+
+
+def test_zero_action_on_the_orca_base_is_orca_and_the_base_is_observed() -> None:
+    obs = _fleet(6, spread=0.4)  # close together: ORCA bends the guidance velocities
+    orca = OrcaController.for_near_miss(1.5)
+    spec = ActionSpec(base="orca")
+    base = spec.base_velocity(obs, 1.5)
+    assert np.allclose(base, orca.setpoints(obs))
+    assert not np.allclose(base, guidance_velocity(obs))
+    assert np.allclose(spec.setpoints(obs, np.zeros((6, 3)), base), base)
+    assert np.allclose(spec.setpoints(obs, np.zeros((6, 3)), near_miss_m=1.5), base)
+    history = np.zeros((6, HISTORY, 3))
+    with_base = build_observation(obs, history, 1.5, ObservationSpec(), base)
+    plain = build_observation(obs, history, 1.5, ObservationSpec())
+    column = 11 + 3 * HISTORY + 7  # where the base velocity sits in the layout
+    vmax = obs.max_speed_mps[:, None]
+    assert np.allclose(with_base[:, column:column + 3], base / vmax, atol=1e-6)
+    assert np.allclose(plain[:, column:column + 3], guidance_velocity(obs) / vmax, atol=1e-6)
+    with pytest.raises(ValueError, match="unknown action base 'rvo'"):
+        ActionSpec(base="rvo")
 
 
 def test_observation_does_not_depend_on_where_the_fleet_is() -> None:

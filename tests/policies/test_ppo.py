@@ -45,6 +45,21 @@ def test_training_resumes_from_its_checkpoint(trained: Path) -> None:
     assert meta["steps"] >= 1536 and meta["config"]["fleets"] == "quad:2,nano:2"
 
 
+def test_orca_based_training_starts_at_orca_and_ships_its_base(tmp_path: Path) -> None:
+    cfg = TrainConfig(total_steps=128, fleets="quad:2", n_steps=64, batch_size=64, n_epochs=1,
+                      eval_every=10**9, net_arch=[16], action_base="orca")
+    meta = train(cfg, tmp_path, command="test", eval_policy=False)
+    assert meta["config"]["action_base"] == "orca"
+    policy = load_policy(tmp_path / "policy" / "ppo_swarm")
+    assert policy.action_spec.base == "orca"
+    meta_file = tmp_path / "policy" / "ppo_swarm.json"
+    bad = json.loads(meta_file.read_text())
+    bad["action"]["base"] = "rvo"
+    meta_file.write_text(json.dumps(bad))
+    with pytest.raises(PolicyFileError, match="action base 'rvo'"):
+        load_policy(tmp_path / "policy" / "ppo_swarm")
+
+
 def test_policy_for_another_layout_is_refused(trained: Path, tmp_path: Path) -> None:
     for suffix in (".pt", ".json"):
         shutil.copy(trained / "policy" / f"ppo_swarm{suffix}", tmp_path / f"p{suffix}")
