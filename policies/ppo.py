@@ -10,7 +10,8 @@ clear error and never flown.
 `PPOController` evaluates every vehicle in one batched forward pass: each
 vehicle's observation (`policies.observation`) is one row, the network's
 mean action is the vehicle's velocity correction, added to its base velocity
-(the guidance law's, or ORCA's, as the policy's `ActionSpec.base` says). It keeps each vehicle's last actions by vehicle id.
+(the guidance law's, or ORCA's, as the policy's `ActionSpec.base` says). It
+keeps each vehicle's last actions by vehicle id.
 """
 
 from __future__ import annotations

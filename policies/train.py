@@ -156,8 +156,8 @@ def export_policy(model: PPO, vecnorm: VecNormalize, cfg: TrainConfig) -> ActorP
     for dst, src in zip(mine, [*linears, model.policy.action_net], strict=True):
         dst.load_state_dict(src.state_dict())
     rms = vecnorm.obs_rms
-    return ActorPolicy(net, spec, ActionSpec(base=cfg.action_base), np.asarray(rms.mean), np.asarray(rms.var),
-                       vecnorm.clip_obs, vecnorm.epsilon)
+    return ActorPolicy(net, spec, ActionSpec(base=cfg.action_base), np.asarray(rms.mean),
+                       np.asarray(rms.var), vecnorm.clip_obs, vecnorm.epsilon)
 
 
 def teacher_actions(env: SwarmEnv, teacher: Any) -> np.ndarray:

@@ -7,7 +7,6 @@ import pytest
 
 from policies.base import FleetObservation
 from policies.guidance import guidance_velocity
-from policies.orca import OrcaController
 from policies.observation import (
     HISTORY,
     NEIGHBOUR_FEATURES,
@@ -16,6 +15,7 @@ from policies.observation import (
     ObservationSpec,
     build_observation,
 )
+from policies.orca import OrcaController
 
 
 def _fleet(n: int, spread: float = 3.0) -> FleetObservation:
