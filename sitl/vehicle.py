@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
-from sitl.autopilot import Autopilot, Vec3
+from collections.abc import Sequence
+
+from sitl.autopilot import Autopilot, Target, Vec3
 from sitl.battery import Battery
 from sitl.copter import Copter
 from sitl.params import ParamTable
@@ -49,16 +51,33 @@ class SimVehicle:
 
     def control_step(self, now: float) -> None:
         """Run the state machine and the autopilot once; command the motors."""
-        s = self.state
-        target = self.copter.update(s, now, self.control_dt)
+        target = self.plan(now)
+        if target is None:
+            rpm = self.idle_rpm
+            self.command((rpm, rpm, rpm, rpm))
+            return
+        if not self._engaged:
+            self.autopilot.reset()
+            self._engaged = True
+        self.command(self.autopilot.update(self.state, target))
+
+    def plan(self, now: float) -> Target | None:
+        """Run the state machine once; the autopilot's target, or None for motors idle/off.
+
+        The first half of `control_step`, for a fleet that runs every vehicle's
+        autopilot in one batch (`sitl.batch_autopilot`) between `plan` and `command`.
+        """
+        target = self.copter.update(self.state, now, self.control_dt)
         if target is None:
             self._engaged = False
-            idle = self.model.idle_rpm if self.copter.armed else 0.0
-            rpm = [idle, idle, idle, idle]
-        else:
-            if not self._engaged:
-                self.autopilot.reset()
-                self._engaged = True
-            rpm = self.autopilot.update(s, target)
+        return target
+
+    @property
+    def idle_rpm(self) -> float:
+        """Motor speed while no target is flown [rpm]: idle when armed, else stopped."""
+        return self.model.idle_rpm if self.copter.armed else 0.0
+
+    def command(self, rpm: Sequence[float]) -> None:
+        """Command the four motor speeds [rpm] and draw the battery for one control step."""
         self.world.set_motor_speeds(self.index, rpm)
         self.battery.update(self.thrust_ratio, self.control_dt)
