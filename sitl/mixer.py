@@ -34,6 +34,16 @@ class Mixer:
         inv = np.linalg.inv(alloc)
         self._inv: list[list[float]] = [[float(v) for v in row] for row in inv]
 
+    @property
+    def allocation_inverse(self) -> list[list[float]]:
+        """Rows map (thrust [N], torque x, y, z [N m]) to each rotor's thrust [N]."""
+        return [list(row) for row in self._inv]
+
+    @property
+    def thrust_bounds_n(self) -> tuple[float, float]:
+        """Per-rotor thrust at idle and at full speed [N]."""
+        return (self._f_min, self._f_max)
+
     def rotor_thrusts(self, thrust: float, tx: float, ty: float, tz: float) -> list[float]:
         """Per-rotor thrusts [N] within the motor limits."""
         inv = self._inv

@@ -1,0 +1,237 @@
+"""The cascaded controller of `sitl.autopilot`, vectorised over a fleet.
+
+One `BatchAutopilot` holds the controller state of N vehicles of one airframe
+as numpy arrays and runs the whole cascade (position -> velocity -> tilt ->
+body rates -> mixer) for all of them with one array operation per line of
+the scalar `Autopilot`. It is the same arithmetic in the same order, so the
+motor commands equal the per-vehicle controller's to rounding (a test holds
+them together on random states); per vehicle it costs a fraction of the
+scalar loop from a handful of vehicles up.
+
+States and targets come in as arrays (`state_matrix`, `TargetArrays`), one
+column per vehicle, every field in the simulator's ENU world frame, body rates
+in FLU. The layout keeps the per-call numpy overhead, not the arithmetic, as
+the cost: about 150 array operations per control step whatever the fleet size.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from sitl.autopilot import Target
+from sitl.mixer import Mixer
+from sitl.physics import RigidState
+from sitl.vehicle_models import GRAVITY_MPS2, VehicleModel
+
+STATE_ROWS = 18
+"""Rows of a state matrix: x y z, vx vy vz, p q r, then the 9 rotation entries (row-major)."""
+_ZERO3 = (0.0, 0.0, 0.0)
+
+
+def state_matrix(states: Sequence[RigidState]) -> np.ndarray:
+    """Stack live vehicle states into an (18, N) array, one column per vehicle."""
+    rows = [(s.x, s.y, s.z, s.vx, s.vy, s.vz, s.p, s.q, s.r, *s.rot) for s in states]
+    return np.array(rows, dtype=float).reshape(len(states), STATE_ROWS).T.copy()
+
+
+@dataclass
+class TargetArrays:
+    """N targets as arrays, with a flag where the scalar `Target` has None."""
+
+    position: np.ndarray
+    """(3, N) position set-points [m; ENU]; 0 where absent."""
+    has_position: np.ndarray
+    """(N,) 1.0 where a position is set, else 0.0."""
+    velocity: np.ndarray
+    """(3, N) velocity set-points or feed-forward [m/s; ENU]; 0 where absent."""
+    yaw: np.ndarray
+    """(N,) headings [rad; counter-clockwise from east]; NaN where absent."""
+    yaw_rate: np.ndarray
+    """(N,) heading rates [rad/s]; 0 where absent."""
+    has_yaw_rate: np.ndarray
+    """(N,) True where a heading rate is set."""
+    max_speed_xy: np.ndarray
+    """(N,) horizontal speed caps [m/s]; inf: the model's own."""
+
+    @classmethod
+    def from_targets(cls, targets: Sequence[Target]) -> TargetArrays:
+        """Pack scalar targets (one Python pass, then one array)."""
+        nan, inf = math.nan, math.inf
+        rows = [
+            (
+                *(_ZERO3 if t.position is None else t.position),
+                *(_ZERO3 if t.velocity is None else t.velocity),
+                0.0 if t.position is None else 1.0,
+                nan if t.yaw is None else t.yaw,
+                0.0 if t.yaw_rate is None else t.yaw_rate,
+                0.0 if t.yaw_rate is None else 1.0,
+                inf if t.max_speed_xy is None else t.max_speed_xy,
+            )
+            for t in targets
+        ]
+        a = np.array(rows, dtype=float).reshape(len(targets), 11).T.copy()
+        return cls(a[0:3], a[6], a[3:6], a[7], a[8], a[9] > 0.0, a[10])
+
+
+def _sqrt_controller(error: np.ndarray, kp: float, accel: float) -> np.ndarray:
+    linear = accel / (kp * kp)
+    mag = np.abs(error)
+    far = np.copysign(np.sqrt((2.0 * accel) * np.maximum(mag - 0.5 * linear, 0.0)), error)
+    return np.where(mag <= linear, kp * error, far)
+
+
+def _wrap_pi(a: np.ndarray) -> np.ndarray:
+    return np.mod(a + math.pi, 2.0 * math.pi) - math.pi
+
+
+def _clamp(x: np.ndarray, bound: float) -> np.ndarray:
+    return np.minimum(np.maximum(x, -bound), bound)
+
+
+class BatchAutopilot:
+    """The cascaded controller of N vehicles of one airframe.
+
+    Args:
+        model: Airframe, gains and limits (shared by every vehicle).
+        n: Number of vehicles.
+        dt: Control period [s].
+    """
+
+    def __init__(self, model: VehicleModel, n: int, dt: float) -> None:
+        self.model = model
+        self.n = n
+        self.dt = dt
+        g = model.gains
+        self._tan_tilt = math.tan(model.limits.max_tilt_rad)
+        self._a_max_xy = GRAVITY_MPS2 * self._tan_tilt
+        self._ff_gain = min(1.0, dt / 0.05)
+        self._vel_p = np.array([[g.vel_p_xy], [g.vel_p_xy], [g.vel_p_z]])
+        self._vel_i_dt = np.array([[g.vel_i_xy], [g.vel_i_xy], [g.vel_i_z]])
+        mixer = Mixer(model)
+        self._inv = np.array(mixer.allocation_inverse)
+        self._f_lo, self._f_hi = mixer.thrust_bounds_n
+        self._kf = model.kf
+        self.integ = np.zeros((3, n))
+        """Velocity-loop integrators [m/s^2; ENU], one column per vehicle."""
+        self.yaw_sp = np.full(n, math.nan)
+        """Held headings [rad]; NaN: take the current heading at the next update."""
+        self._v_prev = np.zeros((3, n))
+        self._has_prev = np.zeros(n, dtype=bool)
+        self._a_ff = np.zeros((3, n))
+
+    def reset(self, index: int | np.ndarray | slice, yaw: float | None = None) -> None:
+        """Clear the integrators of vehicles `index`; hold `yaw` [rad] (None: current)."""
+        self.integ[:, index] = 0.0
+        self.yaw_sp[index] = math.nan if yaw is None else yaw
+        self._has_prev[index] = False
+        self._a_ff[:, index] = 0.0
+
+    def update(self, s: np.ndarray, t: TargetArrays) -> np.ndarray:
+        """One control step of every vehicle from its (18, N) state; (4, N) motor speeds [rpm]."""
+        v_cmd = self._velocity_command(s, t)
+        acc = self._acceleration_command(s, v_cmd)
+        yaw_now = np.arctan2(s[12], s[9])
+        sp = self.yaw_sp
+        turned = np.where(t.has_yaw_rate, _wrap_pi(sp + t.yaw_rate * self.dt), sp)
+        sp = np.where(np.isnan(sp), yaw_now, turned)
+        self.yaw_sp = sp = np.where(np.isnan(t.yaw), sp, t.yaw)
+        return self._attitude_and_rates(s, acc, sp, yaw_now, t.yaw_rate)
+
+    def _velocity_command(self, s: np.ndarray, t: TargetArrays) -> np.ndarray:
+        lim, g = self.model.limits, self.model.gains
+        e = t.position - s[0:3]
+        dist = np.hypot(e[0], e[1])
+        moving = dist > 1e-9
+        speed = _sqrt_controller(dist, g.pos_p_xy, lim.decel_xy_mps2)
+        v = np.empty_like(e)
+        v[0:2] = speed * e[0:2] / np.where(moving, dist, 1.0)
+        v[0:2] *= moving * t.has_position
+        v[2] = _sqrt_controller(e[2], g.pos_p_z, 0.5 * lim.max_accel_z_mps2) * t.has_position
+        v += t.velocity
+        cap = np.minimum(lim.max_speed_xy_mps, t.max_speed_xy)
+        speed_xy = np.hypot(v[0], v[1])
+        over = speed_xy > cap
+        v[0:2] *= np.where(over, cap / np.where(over, speed_xy, 1.0), 1.0)
+        v[2] = np.minimum(np.maximum(v[2], -lim.max_descent_mps), lim.max_climb_mps)
+        return v
+
+    def _acceleration_command(self, s: np.ndarray, v: np.ndarray) -> np.ndarray:
+        m, g, lim = self.model, self.model.gains, self.model.limits
+        e = v - s[3:6]
+        speed = np.sqrt((v * v).sum(axis=0))
+        k_drag = (m.drag_lin + m.drag_quad * speed) * (1.0 / m.mass_kg)
+        a = self._vel_p * e + self.integ + k_drag * v + self._accel_feed_forward(v)
+        a_xy = np.hypot(a[0], a[1])
+        sat_xy = a_xy > self._a_max_xy
+        a[0:2] *= np.where(sat_xy, self._a_max_xy / np.where(sat_xy, a_xy, 1.0), 1.0)
+        sat_z = np.abs(a[2]) > lim.max_accel_z_mps2
+        a[2] = _clamp(a[2], lim.max_accel_z_mps2)
+        stepped = _clamp(self.integ + self._vel_i_dt * e * self.dt, g.vel_i_max)
+        stepped[0:2] = np.where(sat_xy, self.integ[0:2], stepped[0:2])
+        stepped[2] = np.where(sat_z, self.integ[2], stepped[2])
+        self.integ = stepped
+        return a
+
+    def _accel_feed_forward(self, v: np.ndarray) -> np.ndarray:
+        """Low-passed derivative of the velocity command [m/s^2; ENU]."""
+        a = self._a_ff
+        moved = a + self._ff_gain * ((v - self._v_prev) * (1.0 / self.dt) - a)
+        self._a_ff = np.where(self._has_prev, moved, a)
+        self._v_prev = v.copy()
+        self._has_prev[:] = True
+        return self._a_ff
+
+    def _attitude_and_rates(
+        self, s: np.ndarray, acc: np.ndarray, yaw_sp: np.ndarray, yaw_now: np.ndarray,
+        yaw_rate_ff: np.ndarray,
+    ) -> np.ndarray:  # fmt: skip
+        m, g, lim = self.model, self.model.gains, self.model.limits
+        f = m.mass_kg * acc
+        f[2] = np.maximum(m.mass_kg * (GRAVITY_MPS2 + acc[2]), 0.1 * m.weight_n)
+        f_xy = np.hypot(f[0], f[1])
+        f_xy_max = f[2] * self._tan_tilt
+        over = f_xy > f_xy_max
+        f[0:2] = np.where(over, f[0:2] * f_xy_max / np.where(over, f_xy, 1.0), f[0:2])
+        b3 = f / np.sqrt((f * f).sum(axis=0))
+        cx, cy = np.cos(yaw_sp), np.sin(yaw_sp)
+        b2 = np.empty_like(b3)
+        b2[0], b2[1], b2[2] = -b3[2] * cy, b3[2] * cx, b3[0] * cy - b3[1] * cx
+        b2 /= np.sqrt((b2 * b2).sum(axis=0))
+        b1 = np.empty_like(b3)
+        b1[0] = b2[1] * b3[2] - b2[2] * b3[1]
+        b1[1] = b2[2] * b3[0] - b2[0] * b3[2]
+        b1[2] = b2[0] * b3[1] - b2[1] * b3[0]
+        r = s[9:18]
+        # M = Rd^T R; the tilt error is the skew part of M (Lee et al. 2010).
+        m21 = (b3 * r[1::3]).sum(axis=0)
+        m12 = (b2 * r[2::3]).sum(axis=0)
+        m02 = (b1 * r[2::3]).sum(axis=0)
+        m20 = (b3 * r[0::3]).sum(axis=0)
+        rmax, ymax = lim.max_rate_tilt_radps, lim.max_rate_yaw_radps
+        wx = _clamp((-0.5 * g.att_p_tilt) * (m21 - m12), rmax)
+        wy = _clamp((-0.5 * g.att_p_tilt) * (m02 - m20), rmax)
+        wz = _clamp(g.att_p_yaw * _wrap_pi(yaw_sp - yaw_now) + yaw_rate_ff, ymax)
+        p, q, rr = s[6], s[7], s[8]
+        tx = m.ixx * g.rate_p_tilt * (wx - p) + (m.izz - m.iyy) * q * rr
+        ty = m.iyy * g.rate_p_tilt * (wy - q) + (m.ixx - m.izz) * rr * p
+        tz = m.izz * g.rate_p_yaw * (wz - rr) + (m.iyy - m.ixx) * p * q
+        thrust = np.maximum((f * r[2::3]).sum(axis=0), 0.0)
+        return self._mix(thrust, tx, ty, tz)
+
+    def _mix(
+        self, thrust: np.ndarray, tx: np.ndarray, ty: np.ndarray, tz: np.ndarray
+    ) -> np.ndarray:
+        """`Mixer.motor_speeds` for every vehicle: yaw given up first, then thrusts clipped."""
+        inv, lo, hi = self._inv, self._f_lo, self._f_hi
+        base = inv[:, 0:1] * thrust + inv[:, 1:2] * tx + inv[:, 2:3] * ty
+        yaw = inv[:, 3:4] * tz
+        total = base + yaw
+        safe = np.where(yaw != 0.0, yaw, 1.0)
+        cand = np.where((yaw > 0.0) & (total > hi), np.maximum(0.0, (hi - base) / safe), 1.0)
+        cand = np.where((yaw < 0.0) & (total < lo), np.maximum(0.0, (lo - base) / safe), cand)
+        scale = np.minimum(cand.min(axis=0), 1.0)
+        return np.sqrt(np.minimum(np.maximum(base + scale * yaw, lo), hi) * (1.0 / self._kf))

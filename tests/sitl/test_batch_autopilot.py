@@ -1,0 +1,72 @@
+"""The vectorised cascade equals the per-vehicle controller, step after step."""
+
+from __future__ import annotations
+
+import math
+import random
+
+import numpy as np
+import pytest
+
+from sitl.autopilot import Autopilot, Target
+from sitl.batch_autopilot import BatchAutopilot, TargetArrays, state_matrix
+from sitl.physics import RigidState, _quat_to_rot
+from sitl.vehicle_models import MODELS
+
+
+def random_state(rng: random.Random) -> RigidState:
+    s = RigidState()
+    s.x, s.y, s.z = (rng.uniform(-50, 50) for _ in range(3))
+    s.vx, s.vy, s.vz = (rng.uniform(-8, 8) for _ in range(3))
+    s.p, s.q, s.r = (rng.uniform(-3, 3) for _ in range(3))
+    q = [rng.gauss(0, 1) for _ in range(3)] + [rng.gauss(0, 1) + 3.0]
+    n = math.sqrt(sum(c * c for c in q))
+    s.qx, s.qy, s.qz, s.qw = (c / n for c in q)
+    s.rot = _quat_to_rot(s.qx, s.qy, s.qz, s.qw)
+    return s
+
+
+def random_target(rng: random.Random) -> Target:
+    def maybe(make):  # about a third of the fields absent, as the state machine sends them
+        return None if rng.random() < 0.35 else make()
+
+    return Target(
+        position=maybe(lambda: tuple(rng.uniform(-60, 60) for _ in range(3))),
+        velocity=maybe(lambda: tuple(rng.uniform(-15, 15) for _ in range(3))),
+        yaw=maybe(lambda: rng.uniform(-4, 4)),
+        yaw_rate=maybe(lambda: rng.uniform(-1, 1)),
+        max_speed_xy=maybe(lambda: rng.uniform(0.5, 20)),
+    )
+
+
+@pytest.mark.parametrize("model", sorted(MODELS))
+def test_batch_equals_per_vehicle_on_random_states(model: str) -> None:
+    rng = random.Random(8)
+    n, dt = 40, 1.0 / 120.0
+    scalar = [Autopilot(MODELS[model], dt) for _ in range(n)]
+    batch = BatchAutopilot(MODELS[model], n, dt)
+    for step in range(30):
+        if step == 12:  # a re-engaged vehicle starts again from clear integrators
+            scalar[3].reset(0.5)
+            batch.reset(3, 0.5)
+        states = [random_state(rng) for _ in range(n)]
+        targets = [random_target(rng) for _ in range(n)]
+        expected = np.array([ap.update(s, t) for ap, s, t in zip(scalar, states, targets)]).T
+        got = batch.update(state_matrix(states), TargetArrays.from_targets(targets))
+        np.testing.assert_allclose(got, expected, rtol=1e-9, atol=1e-6)
+        sp = np.array([ap.yaw_setpoint for ap in scalar])
+        np.testing.assert_allclose(batch.yaw_sp, sp, rtol=1e-12, atol=1e-12)
+    # the random draws reached every branch that differs between vehicles
+    assert len({tuple(np.round(c, 6)) for c in expected.T}) == n
+
+
+def test_saturated_mixer_gives_up_yaw_first() -> None:
+    model = MODELS["quad"]
+    batch = BatchAutopilot(model, 2, 1.0 / 240.0)
+    ap = Autopilot(model, 1.0 / 240.0)
+    s = RigidState()
+    s.r = -20.0  # a large yaw-rate error: yaw torque would drive motors past their limits
+    t = Target(position=(0.0, 0.0, 30.0), yaw=3.0)
+    got = batch.update(state_matrix([s, s]), TargetArrays.from_targets([t, t]))
+    np.testing.assert_allclose(got[:, 0], ap.update(s, t), rtol=1e-9)
+    assert got.max() <= model.max_rpm + 1e-6 and got.min() >= model.idle_rpm - 1e-6
