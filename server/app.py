@@ -48,9 +48,18 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         if tlog is not None:
             link.handlers.append(tlog)
         await link.open(settings.mavlink)
-        commander = Commander(link, registry, settings.command_timeout_s, settings.command_retries)
+        commander = Commander(
+            link,
+            registry,
+            settings.command_timeout_s,
+            settings.command_retries,
+            settings.command_wait_max_s,
+        )
         service = MissionService(
-            settings, store, registry, commander,
+            settings,
+            store,
+            registry,
+            commander,
             make_controller(settings.controller, settings.near_miss_m),
         )
         log.info("controller: %s", settings.controller)

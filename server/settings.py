@@ -40,7 +40,15 @@ class Settings(BaseSettings):
     vehicle_timeout_s: float = Field(
         5.0, gt=0, description="Wall time without telemetry = lost [s]."
     )
-    command_timeout_s: float = Field(1.0, gt=0, description="Wait for one COMMAND_ACK [s, wall].")
+    command_timeout_s: float = Field(
+        1.0,
+        gt=0,
+        description="Wait for one COMMAND_ACK [s of wall time and of the vehicle's clock, "
+        "whichever ends later].",
+    )
+    command_wait_max_s: float = Field(
+        10.0, gt=0, description="Longest wait for one COMMAND_ACK whatever the clocks [s, wall]."
+    )
     command_retries: int = Field(5, ge=1, description="Tries per command before giving up.")
     mission_timeout_s: float = Field(
         900.0, gt=0, description="Longest a mission may fly [s, vehicle time]."

@@ -21,13 +21,9 @@ from server.mavlink.link import Address
 log = logging.getLogger(__name__)
 
 COPTER_MODES = {
-    0: "STABILIZE",
-    2: "ALT_HOLD",
-    3: "AUTO",
-    4: "GUIDED",
-    5: "LOITER",
-    6: "RTL",
-    9: "LAND",
+    number: entry.name.removeprefix("COPTER_MODE_")
+    for number, entry in mavlink2.enums["COPTER_MODE"].items()
+    if not entry.name.endswith("ENUM_END")
 }
 MODE_NUMBERS = {name: number for number, name in COPTER_MODES.items()}
 _NOT_VEHICLES = {mavlink2.MAV_TYPE_GCS, mavlink2.MAV_TYPE_ONBOARD_CONTROLLER}
@@ -116,18 +112,56 @@ class VehicleRegistry:
         return [v for _, v in sorted(self.vehicles.items()) if now - v.last_seen <= timeout_s]
 
     async def expect(
-        self, sysid: int, predicate: Predicate, timeout_s: float
+        self,
+        sysid: int,
+        predicate: Predicate,
+        timeout_s: float,
+        vehicle_s: float | None = None,
+        cap_s: float | None = None,
     ) -> mavlink2.MAVLink_message:
-        """Wait (bounded) for a message from ``sysid`` matching ``predicate``."""
+        """Wait (bounded) for a message from ``sysid`` matching ``predicate``.
+
+        Without ``vehicle_s`` the wait ends after ``timeout_s`` of wall time. With it,
+        the wait also lasts until the vehicle's clock, as heard here, has advanced by
+        ``vehicle_s``: a loaded vehicle (or a server slow to read its socket) gets the
+        time it needs, since its telemetry queues behind the answer awaited. ``cap_s``
+        [s wall] bounds the wait for a vehicle whose clock stopped.
+        """
         future: asyncio.Future[mavlink2.MAVLink_message] = (
             asyncio.get_running_loop().create_future()
         )
         entry = (sysid, predicate, future)
         self._waiters.append(entry)
         try:
-            return await asyncio.wait_for(future, timeout_s)
+            if vehicle_s is None:
+                return await asyncio.wait_for(future, timeout_s)
+            return await self._wait_vehicle_time(future, sysid, timeout_s, vehicle_s, cap_s)
         finally:
             self._waiters.remove(entry)
+
+    async def _wait_vehicle_time(
+        self,
+        future: asyncio.Future[mavlink2.MAVLink_message],
+        sysid: int,
+        wall_s: float,
+        vehicle_s: float,
+        cap_s: float | None,
+    ) -> mavlink2.MAVLink_message:
+        start_wall = time.monotonic()
+        start_clock = self._clock(sysid)
+        cap = max(cap_s if cap_s is not None else 10 * wall_s, wall_s)
+        while True:
+            done, _ = await asyncio.wait({future}, timeout=min(0.05, wall_s))
+            if done:
+                return future.result()
+            waited = time.monotonic() - start_wall
+            advanced = self._clock(sysid) - start_clock
+            if waited >= cap or (waited >= wall_s and advanced >= vehicle_s):
+                raise TimeoutError
+
+    def _clock(self, sysid: int) -> float:
+        state = self.vehicles.get(sysid)
+        return state.time_s if state is not None else 0.0
 
     def _resolve_waiters(self, sysid: int, msg: mavlink2.MAVLink_message) -> None:
         for want, predicate, future in self._waiters:

@@ -2,7 +2,12 @@
 
 It stands in for the SITL where physics is beside the point of a test. Fault
 knobs: ``drop_share`` drops that share of outgoing packets, ``silent`` stops
-all output (a lost vehicle), ``refuse_arm`` answers arming with DENIED.
+all output (a lost vehicle), ``refuse_arm`` answers arming with DENIED,
+``ack_delay_s`` holds back the ACK of a command (by MAV_CMD) for that many
+seconds of wall time, ``foreign_acks`` first answers every command as if to
+another peer (ACCEPTED, addressed to a ground station). Like ArduCopter, a
+take-off when not on the ground is TEMPORARILY_REJECTED, and every ACK is
+addressed to the system and component that sent the command.
 """
 
 from __future__ import annotations
@@ -40,6 +45,11 @@ class FakeVehicle(threading.Thread):
         self.time_scale = time_scale
         self.sim_s = 0.0
         self.drop_share, self.silent, self.refuse_arm = 0.0, False, False
+        self.ack_delay_s: dict[int, float] = {}
+        self.foreign_acks = False
+        self.commands: list[int] = []
+        """MAV_CMD of every COMMAND_LONG received, in order."""
+        self._later: list[tuple[float, mavlink2.MAVLink_message]] = []
         self.received: list[str] = []
         self.rng = random.Random(seed)
         self.mav = mavlink2.MAVLink(None, srcSystem=sysid, srcComponent=1)
@@ -59,6 +69,7 @@ class FakeVehicle(threading.Thread):
         dt, next_hb, next_pos = 0.01, 0.0, 0.0
         while not self._halt.is_set():
             self._poll()
+            self._send_due()
             self._step(dt)
             if self.sim_s >= next_hb:
                 next_hb += 1.0
@@ -110,7 +121,20 @@ class FakeVehicle(threading.Thread):
                 if self.mode == GUIDED and self.phase == "air":
                     self.cmd_vel = [msg.vy, msg.vx, -msg.vz]
 
+    def _send_due(self) -> None:
+        now = time.monotonic()
+        for item in [x for x in self._later if x[0] <= now]:
+            self._later.remove(item)
+            self._send(item[1])
+
     def _command(self, msg: mavlink2.MAVLink_message) -> None:
+        self.commands.append(msg.command)
+        if self.foreign_acks:
+            self._send(
+                self.mav.command_ack_encode(
+                    msg.command, mavlink2.MAV_RESULT_ACCEPTED, 0, 0, 255, 190
+                )
+            )
         ok, result = True, mavlink2.MAV_RESULT_ACCEPTED
         if msg.command == mavlink2.MAV_CMD_DO_SET_MODE:
             self.mode = int(msg.param2)
@@ -119,13 +143,22 @@ class FakeVehicle(threading.Thread):
             self.armed = ok and msg.param1 == 1
         elif msg.command == mavlink2.MAV_CMD_NAV_TAKEOFF:
             ok = self.armed and self.mode == GUIDED
-            if ok:
+            if ok and self.phase != "ground":
+                result = mavlink2.MAV_RESULT_TEMPORARILY_REJECTED
+            elif ok:
                 self.phase, self.takeoff_alt = "takeoff", msg.param7
         elif msg.command == mavlink2.MAV_CMD_NAV_LAND:
             self.mode, self.phase = LAND, "landing"
         if not ok:
             result = mavlink2.MAV_RESULT_DENIED
-        self._send(self.mav.command_ack_encode(msg.command, result, 0, 0, 0, 0))
+        ack = self.mav.command_ack_encode(
+            msg.command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()
+        )
+        delay = self.ack_delay_s.get(msg.command, 0.0)
+        if delay > 0:
+            self._later.append((time.monotonic() + delay, ack))
+        else:
+            self._send(ack)
 
     def _step(self, dt: float) -> None:
         if self.phase == "takeoff":
