@@ -163,8 +163,12 @@ def build_observation(
 def _finite(obs: FleetObservation) -> FleetObservation:
     """The observation with every non-finite number replaced by zero."""
     def clean(a: np.ndarray | None) -> np.ndarray | None:
-        return None if a is None else np.nan_to_num(np.asarray(a, dtype=float), nan=0.0,
-                                                    posinf=0.0, neginf=0.0)
+        if a is None:
+            return None
+        a = np.asarray(a, dtype=float)
+        if np.isfinite(a).all():  # the usual case: no copy
+            return a
+        return np.nan_to_num(a, nan=0.0, posinf=0.0, neginf=0.0)
     return replace(
         obs, positions=clean(obs.positions), velocities=clean(obs.velocities),
         targets=clean(obs.targets), max_speed_mps=clean(obs.max_speed_mps),

@@ -118,6 +118,8 @@ class SwarmSim:
         for i in range(n_vehicles):
             self.world.add_vehicle(self.model, (3.0 * i, 0.0, 0.0))
         self._uids = {self.world.body_id(i): i for i in range(n_vehicles)}
+        self._contact_reach_m = 2.0 * self._bounding_radius()
+        """Centres further apart than this cannot touch, so no contact query is needed."""
         self._pairs = np.triu_indices(n_vehicles, 1)
         self.rng = np.random.default_rng(seed)
         self.time_s = 0.0
@@ -192,21 +194,34 @@ class SwarmSim:
 
     def _check_safety(self) -> None:
         s = self.safety
+        closest = math.inf
         if self.n > 1:
             pos = self.positions()
             a, b = self._pairs
             d = pos[a] - pos[b]
             dist = np.sqrt(np.einsum("ij,ij->i", d, d))
-            s.min_separation_m = min(s.min_separation_m, float(dist.min()))
+            closest = float(dist.min())
+            s.min_separation_m = min(s.min_separation_m, closest)
             close = np.flatnonzero(dist < self.config.near_miss_distance_m)
             if close.size or s.near_pairs:
                 near = {(int(a[k]), int(b[k])) for k in close}
                 s.near_misses += len(near - s.near_pairs)
                 s.near_pairs = near
-        contacts = self.vehicle_contacts()
+        if s.contact_pairs or closest < self._contact_reach_m:
+            contacts = self.vehicle_contacts()
+        else:
+            contacts = set()
         if contacts or s.contact_pairs:
             s.collisions += len(contacts - s.contact_pairs)
             s.contact_pairs = contacts
+
+    def _bounding_radius(self) -> float:
+        """Radius [m] around a vehicle's base position that holds all of its collision shape."""
+        uid = self.world.body_id(0)
+        lo, hi = (np.asarray(c) for c in p.getAABB(uid, -1, physicsClientId=self.world.client))
+        base, _ = p.getBasePositionAndOrientation(uid, physicsClientId=self.world.client)
+        centre = (lo + hi) / 2.0
+        return float(np.linalg.norm(hi - lo) / 2.0 + np.linalg.norm(centre - np.asarray(base)))
 
     def vehicle_contacts(self) -> set[tuple[int, int]]:
         """Pairs (i < j) of vehicles whose bodies touch now (PyBullet contacts)."""

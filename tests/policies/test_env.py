@@ -81,3 +81,14 @@ def test_safety_log_counts_near_miss_entries_not_ticks() -> None:
                                                                                          abs=0.05)
     assert sim.safety.collisions == 0
     sim.close()
+
+
+def test_vehicles_flown_into_each_other_count_a_collision() -> None:
+    """Contacts are only queried when two centres are within reach; a real crash still counts."""
+    sim = SwarmSim(2, SimConfig(randomise=False))
+    sim.reset(np.array([[0.0, 0.0, 5.0], [2.0, 0.0, 5.0]]))
+    for _ in range(20):
+        sim.step(np.array([[3.0, 0.0, 0.0], [-3.0, 0.0, 0.0]]))
+    assert sim.safety.collisions >= 1
+    assert sim.safety.min_separation_m < sim._contact_reach_m
+    sim.close()
