@@ -23,6 +23,8 @@ from dataclasses import dataclass
 import pymap3d
 from scipy.spatial.transform import Rotation
 
+from sitl.geodesy import ned_to_geodetic_fast
+
 Vec3 = tuple[float, float, float]
 
 _HALF_PI = 0.5 * math.pi
@@ -108,8 +110,7 @@ def euler_ned_frd_to_quat_enu_flu(
 
 def ned_to_geodetic(n: float, e: float, d: float, home: Home) -> Vec3:
     """Local NED position [m] around `home` to (lat [deg], lon [deg], alt AMSL [m])."""
-    lat, lon, alt = pymap3d.ned2geodetic(n, e, d, home.lat_deg, home.lon_deg, home.alt_m)
-    return (float(lat), float(lon), float(alt))
+    return ned_to_geodetic_fast(n, e, d, home.lat_deg, home.lon_deg, home.alt_m)
 
 
 def geodetic_to_ned(lat_deg: float, lon_deg: float, alt_m: float, home: Home) -> Vec3:
