@@ -7,6 +7,10 @@ import selectors
 import time
 from dataclasses import dataclass, field
 
+import numpy as np
+
+from sitl.autopilot import Target
+from sitl.batch_autopilot import BatchAutopilot, TargetArrays, state_matrix
 from sitl.clock import SimClock
 from sitl.frames import Home
 from sitl.mavlink_endpoint import Address, MavlinkEndpoint
@@ -25,6 +29,28 @@ RESERVED_SYSIDS = frozenset({245, 255})
 MAX_SYSID = 250
 SPAWN_ROW = 10
 """Vehicles per spawn row."""
+
+
+_NO_TARGET = Target(velocity=(0.0, 0.0, 0.0))
+"""Stands in for an idle vehicle in the batch (its motors are not commanded from it)."""
+
+
+@dataclass
+class PhaseTimes:
+    """Wall time spent in each phase of the main loop since start [s]."""
+
+    state_machine_s: float = 0.0
+    """Mode logic of every vehicle (`Copter.update`) and the battery."""
+    autopilot_s: float = 0.0
+    """The batched cascade, with packing its states and targets."""
+    physics_s: float = 0.0
+    """`World.step`: rotor loads, PyBullet's step, reading the states back."""
+    telemetry_s: float = 0.0
+    """Building, encoding and sending the streamed messages."""
+    inbound_s: float = 0.0
+    """Reading and handling datagrams (`Fleet.poll` with no wait)."""
+    control_steps: int = 0
+    physics_steps: int = 0
 
 
 class FleetError(Exception):
@@ -99,9 +125,14 @@ class Fleet:
         self.world = World(config.physics_hz, config.variant, config.gui)
         self.vehicles: list[SimVehicle] = []
         self.links: list[VehicleLink] = []
+        self.times = PhaseTimes()
+        """Where the main loop's wall time goes (read by the benchmark)."""
         self._selector = selectors.DefaultSelector()
         self._stop = False
         model = MODELS[config.model]
+        self.autopilot = BatchAutopilot(model, config.vehicles, self.clock.dt)
+        """Every vehicle's cascade in one batch (column i: `vehicles[i]`)."""
+        self._engaged = np.zeros(config.vehicles, dtype=bool)
         try:
             for sysid in config.sysids:
                 self._add(sysid)
@@ -133,16 +164,48 @@ class Fleet:
         self.links.append(VehicleLink(vehicle, endpoint, cfg.home, lambda: self.clock.time_s))
 
     def step(self) -> None:
-        """One control step: state machines and autopilots, then the physics steps."""
+        """One control step: state machines, the batched autopilot, then the physics steps."""
+        clock, times = time.perf_counter, self.times
+        t0 = clock()
         now = self.clock.time_s
-        for vehicle in self.vehicles:
-            vehicle.control_step(now)
+        targets = [vehicle.plan(now) for vehicle in self.vehicles]
+        t1 = clock()
+        rows = self._autopilot(targets)
+        t2 = clock()
+        for vehicle, target, row in zip(self.vehicles, targets, rows, strict=True):
+            if target is None:
+                idle = vehicle.idle_rpm
+                row = (idle, idle, idle, idle)
+            vehicle.command(row)
+        t3 = clock()
         for _ in range(self.ratio):
             self.world.step()
         self.clock.advance()
+        t4 = clock()
         now = self.clock.time_s
         for link in self.links:
             link.service(now)
+        t5 = clock()
+        times.state_machine_s += (t1 - t0) + (t3 - t2)
+        times.autopilot_s += t2 - t1
+        times.physics_s += t4 - t3
+        times.telemetry_s += t5 - t4
+        times.control_steps += 1
+        times.physics_steps += self.ratio
+
+    def _autopilot(self, targets: list[Target | None]) -> list[list[float]]:
+        """Motor speeds [rpm] of every vehicle from one batched cascade (rows: vehicles)."""
+        engaged = np.fromiter((t is not None for t in targets), dtype=bool, count=len(targets))
+        fresh = engaged & ~self._engaged
+        self._engaged = engaged
+        if not engaged.any():
+            return [[0.0] * 4 for _ in targets]
+        if fresh.any():
+            self.autopilot.reset(fresh)
+        states = state_matrix([vehicle.state for vehicle in self.vehicles])
+        batch = TargetArrays.from_targets([_NO_TARGET if t is None else t for t in targets])
+        rpm: list[list[float]] = self.autopilot.update(states, batch).T.tolist()
+        return rpm
 
     def poll(self, timeout_s: float = 0.0) -> None:
         """Service every endpoint with waiting datagrams, waiting up to `timeout_s` [s]."""
@@ -156,7 +219,9 @@ class Fleet:
         self.clock.achieved_speedup()
         while not self._stop and (end is None or self.clock.time_s < end):
             self.step()
+            t0 = time.perf_counter()
             self.poll(0.0)
+            self.times.inbound_s += time.perf_counter() - t0
             wait = self.clock.wait_s()
             while wait > 0.0 and not self._stop:
                 self.poll(wait)
