@@ -158,6 +158,13 @@ class World:
         self.ground = p.createMultiBody(0.0, plane, physicsClientId=cid)
         logger.debug("PyBullet client %d at %.0f Hz, %s", cid, physics_hz, variant.value)
 
+    def set_rate(self, physics_hz: float) -> None:
+        """Change the physics step rate [Hz] (an external autopilot's frame rate)."""
+        if not physics_hz > 0.0:
+            raise ValueError(f"physics rate must be positive, got {physics_hz} Hz")
+        self.dt = 1.0 / physics_hz
+        p.setTimeStep(self.dt, physicsClientId=self.client)
+
     def add_vehicle(
         self, model: VehicleModel, position_enu: Sequence[float], yaw_enu: float = 0.0
     ) -> int:
