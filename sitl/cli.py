@@ -137,6 +137,23 @@ def build_parser(prog: str = "python -m sitl") -> argparse.ArgumentParser:
     )
     ap.add_argument("--gui", action="store_true", help="open the PyBullet GUI")
     ap.add_argument(
+        "--processes",
+        type=int,
+        default=1,
+        help="split the fleet over this many processes (one world each, consecutive "
+        "system-id ranges, the same ports)",
+    )
+    ap.add_argument(
+        "--backend",
+        choices=["mavlink", "ardupilot-json"],
+        default="mavlink",
+        help="mavlink: our ArduCopter emulation; ardupilot-json: physics only, for ArduPilot "
+        "SITL instances started with --model JSON (instance i on UDP json-port + 10 i)",
+    )
+    ap.add_argument(
+        "--json-port", type=int, default=9002, help="UDP port of ArduPilot JSON instance 0"
+    )
+    ap.add_argument(
         "--duration",
         type=float,
         default=None,
@@ -167,10 +184,21 @@ def config_from_args(args: argparse.Namespace) -> FleetConfig:
 
 def main(argv: list[str] | None = None, prog: str = "python -m sitl") -> int:
     """Run a fleet until signalled or for --duration; returns the exit code."""
+    argv = list(sys.argv[1:] if argv is None else argv)
     args = build_parser(prog).parse_args(argv)
     logging.basicConfig(
         level=args.log_level, format="%(asctime)s %(levelname)s %(name)s: %(message)s"
     )
+    if args.processes != 1:
+        from sitl import multiprocess
+
+        try:
+            config_from_args(args).validate()
+            multiprocess.split(args.vehicles, args.sysid_start, args.processes)
+        except (FleetError, ValueError) as exc:
+            print(f"sitl: error: {exc}", file=sys.stderr)
+            return EXIT_USAGE
+        return multiprocess.run(argv, args.vehicles, args.sysid_start, args.processes)
     fleets: list[Fleet] = []
     stopping = threading.Event()
 
@@ -184,6 +212,8 @@ def main(argv: list[str] | None = None, prog: str = "python -m sitl") -> int:
     if threading.current_thread() is threading.main_thread():
         # Installed before the fleet is built, so a signal during start-up also ends cleanly.
         previous = {s: signal.signal(s, _on_signal) for s in STOP_SIGNALS}
+    if args.backend == "ardupilot-json":
+        return _serve_ardupilot_json(args, stopping, previous)
     try:
         try:
             fleet = Fleet(config_from_args(args))
@@ -200,4 +230,26 @@ def main(argv: list[str] | None = None, prog: str = "python -m sitl") -> int:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
     logger.info("stopped at sim time %.1f s", fleet.clock.time_s)
+    return 0
+
+
+def _serve_ardupilot_json(
+    args: argparse.Namespace, stopping: threading.Event, previous: dict
+) -> int:  # fmt: skip
+    from sitl.ardupilot_json import serve_fleet
+
+    try:
+        try:
+            sim_s = serve_fleet(
+                args.vehicles, args.sysid_start, MODELS[args.model], args.spacing, args.bind,
+                args.json_port, stopping.is_set, args.duration,
+            )  # fmt: skip
+        except OSError as exc:
+            print(f"sitl: error: cannot bind udp {args.bind}:{args.json_port}: "
+                  f"{exc.strerror or exc}", file=sys.stderr)  # fmt: skip
+            return EXIT_USAGE
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    logger.info("stopped at physics time %.1f s", sim_s)
     return 0
