@@ -275,3 +275,33 @@ class ArduPilotJsonServer:
         for inst in self.instances:
             inst.sock.close()
         self._selector.close()
+
+
+def serve_fleet(
+    vehicles: int, sysid_start: int, model: VehicleModel, spacing_m: float, host: str,
+    base_port: int, stopping: Callable[[], bool], duration_s: float | None = None,
+) -> float:  # fmt: skip
+    """Serve `vehicles` vehicles (instances 0..n-1) until `stopping()`; the physics time [s].
+
+    Spawn points follow the MAVLink fleet's (by system id), so both backends put
+    vehicle k in the same place.
+    """
+    from sitl.fleet import spawn_point
+
+    world = World(400.0)
+    try:
+        spawns = [spawn_point(sysid, spacing_m) for sysid in range(sysid_start,
+                                                                   sysid_start + vehicles)]
+        server = ArduPilotJsonServer(world, model, spawns, host, base_port)
+        try:
+            logger.info(
+                "%d %s vehicles up for ArduPilot JSON SITL on udp %s:%d..%d (stride %d)",
+                vehicles, model.name, host, base_port, base_port + PORT_STRIDE * (vehicles - 1),
+                PORT_STRIDE,
+            )  # fmt: skip
+            server.serve(stopping, duration_s)
+            return server.time_s
+        finally:
+            server.close()
+    finally:
+        world.close()

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import socket
 import struct
+import threading
 import time
 from collections.abc import Iterator
 
@@ -202,3 +203,35 @@ def test_a_silent_instance_leaves_the_lockstep(world: World) -> None:
         a.close()
         b.close()
         server.close()
+
+
+def test_sitl_command_line_serves_the_json_backend() -> None:
+    """`python -m sitl --backend ardupilot-json` answers frames until its physics duration."""
+    from sitl.cli import main
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    result: list[int] = []
+    argv = ["--backend", "ardupilot-json", "-n", "1", "--json-port", str(port), "--duration",
+            "0.05", "--log-level", "WARNING"]  # fmt: skip
+    thread = threading.Thread(target=lambda: result.append(main(argv)), daemon=True)
+    thread.start()
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.settimeout(0.2)
+    answered, count = 0, 0
+    try:
+        deadline = time.monotonic() + 30.0
+        while thread.is_alive() and time.monotonic() < deadline:
+            count += 1
+            sock.sendto(servo_packet(count, [1000] * 4), ("127.0.0.1", port))
+            try:
+                line = json.loads(sock.recv(65535))
+                answered += 1
+            except TimeoutError:
+                count -= 1  # not up yet: send the same frame again
+        thread.join(timeout=5.0)
+    finally:
+        sock.close()
+    assert result == [0]
+    assert answered == 20 and line["timestamp"] == pytest.approx(0.05)
