@@ -49,6 +49,15 @@ class Deadline:
         """Seconds left, never negative [s] (``inf`` under an iteration budget alone)."""
         return max(0.0, self.limit_s - self.elapsed())
 
+    def timed_out(self) -> bool:
+        """Whether the wall-clock budget is spent; counts no iteration.
+
+        For checks inside one iteration (a construction, a population's
+        scoring, a model's build), so a large instance stops on time while an
+        iteration budget still counts what it counted before.
+        """
+        return self.elapsed() >= self.limit_s
+
     def iterations_left(self) -> int | None:
         """Checks left under the iteration budget (``None``: no iteration budget)."""
         return None if self.iterations is None else max(0, self.iterations - self.checks)

@@ -22,6 +22,8 @@ import numpy as np
 import torch
 from torch import nn
 
+from missions.allocators.budget import Deadline
+from missions.allocators.insertion import append_rest
 from missions.allocators.mdp import N_FEATURES, AllocationEnv, Observation
 from missions.evaluate import Problem, Routes
 
@@ -65,12 +67,28 @@ def load_network(path: Path) -> QNetwork:
     return net
 
 
-def rollout(net: QNetwork, problem: Problem) -> tuple[Routes, dict[int, str]]:
-    """The network's greedy plan, and the tasks it left undone with their reasons."""
+def rollout(net: QNetwork, problem: Problem,
+            deadline: Deadline | None = None) -> tuple[Routes, dict[int, str]]:
+    """The network's greedy plan, and the tasks it left undone with their reasons.
+
+    One torch thread: the forward passes are tiny, and more threads on a busy
+    machine made each one take milliseconds. When ``deadline`` runs out
+    part-way (each decision times a few candidate slots per vehicle, seconds
+    in all on a 600-task mission), the undecided tasks are appended cheaply in
+    chain order (:func:`missions.allocators.insertion.append_rest`).
+    """
     env = AllocationEnv(problem)
-    with torch.no_grad():
-        while not env.done:
-            env.step(greedy(net, env.observe()))
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        with torch.no_grad():
+            while not env.done:
+                if deadline is not None and deadline.timed_out():
+                    append_rest(problem, env.routes, env.order[env.cursor:], "utility")
+                    break
+                env.step(greedy(net, env.observe()))
+    finally:
+        torch.set_num_threads(threads)
     return env.routes, env.undone
 
 

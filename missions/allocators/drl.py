@@ -8,20 +8,25 @@ without, so the comparison isolates what the priors do. Planning is one
 forward pass per task through the MDP of :mod:`missions.allocators.mdp`, so
 any fleet size works and the result is the same for any seed. Tasks the mask
 leaves undone are listed in ``Plan.info["undone"]`` with their reasons.
+A time limit, when given, bounds the rollout (from the network's loading on):
+what is left undecided is appended cheaply (``Plan.info["limit_hit"]``).
 
 ``SWARMLINK_ALLOCATOR_WEIGHTS`` (a directory) overrides where the weights are read.
 """
 
 from __future__ import annotations
 
+import math
 import os
-import time
 from pathlib import Path
 
 from missions.allocators import Allocation, register
+from missions.allocators.budget import Deadline
 from missions.evaluate import Problem
 from missions.model import Mission
 
+ROLLOUT_SHARE = 0.5
+"""Most of the budget ``gmp_drl+lns`` gives the network's rollout (large missions need it)."""
 TRAINED = Path(__file__).resolve().parent.parent / "trained"
 """Where the shipped weights live."""
 
@@ -31,14 +36,17 @@ def weights_dir() -> Path:
     return Path(os.environ.get("SWARMLINK_ALLOCATOR_WEIGHTS", TRAINED))
 
 
-def plan_with(mission: Mission, name: str) -> Allocation:
-    """Plan ``mission`` with the shipped network called ``name``."""
+def plan_with(mission: Mission, name: str, time_limit_s: float | None = None) -> Allocation:
+    """Plan ``mission`` with the shipped network called ``name`` (within ``time_limit_s``)."""
     from missions.allocators.dqn import load_network, rollout  # torch loads on first use
 
     net = load_network(weights_dir() / f"{name}.pt")
+    deadline = Deadline(time_limit_s, default_s=math.inf)  # from here: loading torch is start-up
     problem = Problem(mission)
-    routes, undone = rollout(net, problem)
+    routes, undone = rollout(net, problem, deadline)
     info: dict[str, float | int | str | bool] = {"model": name, "undone_count": len(undone)}
+    if deadline.timed_out():
+        info["limit_hit"] = True
     if undone:
         info["undone"] = "; ".join(f"{problem.specs[j].id}: {why}"
                                    for j, why in sorted(undone.items()))
@@ -48,7 +56,7 @@ def plan_with(mission: Mission, name: str) -> Allocation:
 @register("drl")
 def drl(mission: Mission, *, seed: int = 0, time_limit_s: float | None = None) -> Allocation:
     """Plain DQN (no priors), greedy rollout of the shipped weights."""
-    return plan_with(mission, "drl")
+    return plan_with(mission, "drl", time_limit_s)
 
 
 @register("gmp_drl+lns")
@@ -58,12 +66,13 @@ def gmp_drl_lns(mission: Mission, *, seed: int = 0, time_limit_s: float | None =
     from missions.allocators.dqn import load_network, rollout
     from missions.allocators.lns import improve
 
-    started = time.perf_counter()
+    net = load_network(weights_dir() / "gmp_drl.pt")
+    deadline = Deadline(time_limit_s, default_s=5.0, iterations=iterations)
     problem = Problem(mission)
-    routes, _ = rollout(load_network(weights_dir() / "gmp_drl.pt"), problem)
-    left = time_limit_s if time_limit_s is None else max(
-        0.01, time_limit_s - (time.perf_counter() - started))
-    result = improve(problem, [routes], seed, left, iterations)
+    first = deadline.share(ROLLOUT_SHARE)
+    routes, _ = rollout(net, problem, first)
+    deadline.consume(first)
+    result = improve(problem, [routes], seed, deadline)
     start = problem.evaluate(routes)
     assert start is not None
     result.info["start_utility"] = start.utility
@@ -74,4 +83,4 @@ def gmp_drl_lns(mission: Mission, *, seed: int = 0, time_limit_s: float | None =
 def gmp_drl(mission: Mission, *, seed: int = 0, time_limit_s: float | None = None
             ) -> Allocation:
     """GMP-DRL (DQN with the game priors), greedy rollout of the shipped weights."""
-    return plan_with(mission, "gmp_drl")
+    return plan_with(mission, "gmp_drl", time_limit_s)

@@ -60,23 +60,39 @@ WORKERS = 2
 """CP-SAT workers: the benchmark machine has two cores."""
 
 
+class OutOfTime(Exception):
+    """The model could not be built within the budget (very large instances)."""
+
+
+def reachable_tasks(p: Problem) -> list[list[int]]:
+    """Per vehicle the tasks it could do alone and reach from its start."""
+    out: list[list[int]] = [[] for _ in range(p.n_vehicles)]
+    for j, takers in enumerate(p.compatible):
+        for i in takers:
+            if p.dist[p.n + i][j] <= p.max_range[i] + 1e-6:
+                out[i].append(j)
+    return out
+
+
+def arc_count(problem: Problem) -> int:
+    """How many arc literals the model would have at most (its size, before building it)."""
+    return sum((len(tasks) + 1) ** 2 for tasks in reachable_tasks(problem))
+
+
 class Model:
     """The CP-SAT model of one mission (see the module docstring)."""
 
-    def __init__(self, problem: Problem) -> None:
+    def __init__(self, problem: Problem, deadline: Deadline | None = None) -> None:
         self.p, self.m = problem, cp_model.CpModel()
+        self.deadline = deadline
         p = problem
         self.arcs: list[dict[tuple[int, int], cp_model.IntVar]] = []
         self.does: list[list[cp_model.BoolVarT | None]] = [[None] * p.n
                                                            for _ in range(p.n_vehicles)]
         """Per vehicle and task the literal "vehicle i does task j" (None: it cannot)."""
         self.idle: list[cp_model.IntVar] = []
-        self.fly = [[[math.floor(TIME_SCALE * p.dist[a][b] / p.speed[i]) for b in range(p.n)]
-                     for a in range(p.n + p.n_vehicles)] for i in range(p.n_vehicles)]
         self.service_int = [math.floor(TIME_SCALE * s) for s in p.service]
-        self.tasks = [[j for j in range(p.n) if i in p.compatible[j]
-                       and p.dist[p.n + i][j] <= p.max_range[i] + 1e-6]
-                      for i in range(p.n_vehicles)]
+        self.tasks = reachable_tasks(p)
         self.earliest = self._earliest()
         horizon = int(TIME_SCALE * (sum(p.service) + sum(
             r / s for r, s in zip(p.max_range, p.speed, strict=True)))) + 1
@@ -86,6 +102,7 @@ class Model:
         self.done = [self.m.new_bool_var(f"d{j}") for j in range(p.n)]
         for i in range(p.n_vehicles):
             self._vehicle(i)
+        self._check_time()
         for j in range(p.n):
             takers = [lit for d in self.does if (lit := d[j]) is not None]
             self.m.add(sum(takers) == self.done[j])
@@ -96,11 +113,21 @@ class Model:
                            ).only_enforce_if(self.done[j])
         self._break_symmetry()
 
+    def fly(self, i: int, a: int, b: int) -> int:
+        """Flight time of vehicle ``i`` from node ``a`` to task ``b`` [ms, rounded down]."""
+        return math.floor(TIME_SCALE * self.p.dist[a][b] / self.p.speed[i])
+
+    def _check_time(self) -> None:
+        if self.deadline is not None and self.deadline.timed_out():
+            raise OutOfTime(f"the exact model of {self.p.n} tasks and {self.p.n_vehicles} "
+                            f"vehicles was not built within its budget")
+
     def _earliest(self) -> list[int]:
         """Earliest possible start of each task [ms]: first flight, then chain links."""
         p, est = self.p, [0] * self.p.n
+        members = [set(tasks) for tasks in self.tasks]
         for j in range(p.n):  # specs are in chain order within a target
-            takers = [self.fly[i][p.n + i][j] for i in range(p.n_vehicles) if j in self.tasks[i]]
+            takers = [self.fly(i, p.n + i, j) for i in range(p.n_vehicles) if j in members[i]]
             est[j] = min(takers, default=0)
             if p.pred[j] >= 0:
                 est[j] = max(est[j], est[p.pred[j]] + self.service_int[p.pred[j]])
@@ -129,6 +156,7 @@ class Model:
             circuit.append((nodes[j], nodes[j], skip))
         reach = p.max_range[i] + 1e-6
         for a in [depot, *tasks]:
+            self._check_time()
             ancestors = self._ancestors(a) if a < p.n else set()
             for b in [*tasks, depot]:
                 if a == b or b in ancestors:
@@ -140,7 +168,7 @@ class Model:
                 circuit.append((nodes[a], nodes[b], lit))
                 if b != depot:
                     ready = 0 if a == depot else self.start[a] + self.service_int[a]
-                    m.add(self.start[b] >= ready + self.fly[i][a][b]).only_enforce_if(lit)
+                    m.add(self.start[b] >= ready + self.fly(i, a, b)).only_enforce_if(lit)
                 elif a != depot:
                     m.add(self.finish[i] >= self.start[a] + self.service_int[a]
                           ).only_enforce_if(lit)
@@ -149,7 +177,7 @@ class Model:
                      if b != depot)
         m.add(length <= int(SCALE * p.max_range[i]))
         work: cp_model.LinearExpr | int = sum(
-            self.fly[i][a][b] * lit for (a, b), lit in arcs.items() if b != depot)
+            self.fly(i, a, b) * lit for (a, b), lit in arcs.items() if b != depot)
         work += sum(self.service_int[j] * does[j] for j in tasks)
         m.add(self.finish[i] >= work)
         for name, amount in p.capacity[i].items():
@@ -220,7 +248,7 @@ class Model:
                     j = route[cursor[i]]
                     if p.pred[j] >= 0 and p.pred[j] not in ends:
                         break
-                    start = max(clock[i] + self.fly[i][here[i]][j], self.earliest[j],
+                    start = max(clock[i] + self.fly(i, here[i], j), self.earliest[j],
                                 ends.get(p.pred[j], 0))
                     starts[j], ends[j] = start, start + self.service_int[j]
                     clock[i], here[i] = ends[j], j
@@ -242,31 +270,46 @@ class Model:
 
 
 def solve(
-    mission: Mission, deadline: Deadline, seed: int = 0, hint: Routes | None = None
+    mission: Mission, deadline: Deadline, seed: int = 0, hint: Routes | None = None,
+    problem: Problem | None = None, work: float | None = None,
 ) -> tuple[Routes, dict[str, float | int | str | bool]]:
     """Lexicographic solve within ``deadline``; the routes and what the solver proved.
 
     ``hint`` must be feasible (as every plan of :mod:`missions.evaluate` is).
+    ``work`` is a budget of CP-SAT's deterministic time [its own units, about
+    seconds]: with it the solver runs on one worker and stops on that budget
+    (40% for phase 1), so the same seed gives the same answer on any machine
+    while the wall-clock ``deadline`` has not run out first. A model too large
+    to build within ``deadline`` is not solved: the hint (or no route) comes
+    back with ``status`` ``NOT_BUILT``.
     """
-    problem = Problem(mission)
-    model = Model(problem)
+    problem = problem if problem is not None else Problem(mission)
     if hint is not None and problem.evaluate(hint) is None:
         hint = None  # infeasible: neither hinted nor returned
-    if hint is not None:
-        model.hint(hint)
+    fallback = ([list(r) for r in hint] if hint is not None
+                else [[] for _ in range(problem.n_vehicles)])
+    try:
+        model = Model(problem, deadline)
+        if hint is not None:
+            model.hint(hint)
+    except OutOfTime:
+        return fallback, {"status": "NOT_BUILT", "count_status": "NOT_BUILT",
+                          "solve_s": round(deadline.elapsed(), 3)}
     count = sum(model.done)
     n_hint = sum(map(len, hint)) if hint is not None else -1
     info: dict[str, float | int | str | bool] = {}
+    used = 0.0
     if n_hint == problem.n:
         status1, best_count, bound1, phase1 = cp_model.OPTIMAL, problem.n, problem.n, None
         info["count_status"] = "HINT_COMPLETE"
     else:
         model.m.maximize(count)
-        phase1 = _solver(seed, 0.4 * deadline.left())
+        phase1 = _solver(seed, 0.4 * deadline.left(), None if work is None else 0.4 * work)
         status1 = phase1.solve(model.m)
+        used = phase1.deterministic_time
         info["count_status"] = phase1.status_name(status1)
         if status1 not in (cp_model.OPTIMAL, cp_model.FEASIBLE):
-            return [[] for _ in range(problem.n_vehicles)], {**info, "status": "NONE"}
+            return fallback, {**info, "status": "NONE"}
         best_count = round(phase1.objective_value)
         bound1 = int(phase1.best_objective_bound + 1e-6)
         model.hint(model.routes(phase1))
@@ -276,7 +319,7 @@ def solve(
     else:
         model.m.add(count == best_count)
     model.m.maximize(model.utility())
-    second = _solver(seed, deadline.left())
+    second = _solver(seed, deadline.left(), None if work is None else max(0.0, work - used))
     status2 = second.solve(model.m)
     found = status2 in (cp_model.OPTIMAL, cp_model.FEASIBLE)
     proven1 = status1 == cp_model.OPTIMAL
@@ -294,13 +337,16 @@ def solve(
         return model.routes(second), info
     if phase1 is not None:
         return model.routes(phase1), info
-    assert hint is not None  # phase 1 is skipped only for a complete hint
-    return [list(r) for r in hint], info
+    return fallback, info
 
 
-def _solver(seed: int, limit_s: float) -> cp_model.CpSolver:
+def _solver(seed: int, limit_s: float, work: float | None = None) -> cp_model.CpSolver:
     solver = cp_model.CpSolver()
-    solver.parameters.max_time_in_seconds = max(0.05, limit_s)
-    solver.parameters.num_workers = WORKERS
+    solver.parameters.max_time_in_seconds = max(0.05, limit_s) if math.isfinite(limit_s) else 1e9
     solver.parameters.random_seed = seed
+    if work is None:
+        solver.parameters.num_workers = WORKERS
+    else:
+        solver.parameters.num_workers = 1
+        solver.parameters.max_deterministic_time = max(1e-3, work)
     return solver

@@ -25,6 +25,8 @@ from missions.model import Mission
 log = logging.getLogger(__name__)
 
 PRIORS = ("match", "distance", "time")
+BUILD_SHARE = 0.5
+"""Share of a prior's budget for its construction (the rest: best responses)."""
 
 
 def best_response(
@@ -65,13 +67,19 @@ def best_response(
 def equilibria(
     problem: Problem, rng: random.Random, deadline: Deadline
 ) -> list[tuple[Evaluation, Routes]]:
-    """The equilibria reached from ``S_M*``, ``S_L*`` and ``S_T*``, best first."""
+    """The equilibria reached from ``S_M*``, ``S_L*`` and ``S_T*``, best first.
+
+    Each prior gets an equal share of what is left of ``deadline`` (half of it
+    for its construction), so on a large instance every prior is reached.
+    """
     out = []
-    for prior in PRIORS:
-        build = deadline.share(1 / 3)
+    for k, prior in enumerate(PRIORS):
+        mine = deadline.share(1 / (len(PRIORS) - k))
+        build = mine.share(BUILD_SHARE)
         routes = construct(problem, prior, build)
-        deadline.consume(build)
-        out.append((best_response(problem, routes, rng, deadline), routes))
+        mine.consume(build)
+        out.append((best_response(problem, routes, rng, mine), routes))
+        deadline.consume(mine)
     out.sort(key=lambda er: er[0].key, reverse=True)
     return out
 
@@ -81,10 +89,12 @@ def game(mission: Mission, *, seed: int = 0, time_limit_s: float | None = None,
          iterations: int | None = None) -> Allocation:
     """Best equilibrium of the potential game from the three single-objective priors.
 
-    An iteration is one sweep of best responses over all players.
+    An iteration is one best response of one player (or one insertion step of a
+    construction).
     """
+    deadline = Deadline(time_limit_s, iterations=iterations)  # compiling counts against it
     problem = Problem(mission)
-    found = equilibria(problem, random.Random(seed), Deadline(time_limit_s, iterations=iterations))
+    found = equilibria(problem, random.Random(seed), deadline)
     best, routes = found[0]
     log.debug("game equilibria: %s", [e.key for e, _ in found])
     return Allocation(problem.to_assignment(routes), {"equilibria": len(found)})

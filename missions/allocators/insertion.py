@@ -88,7 +88,7 @@ def construct(problem: Problem, name: str, deadline: Deadline | None = None) -> 
     """Greedy construction: chain level by level, the best insertion over all tasks first.
 
     When ``deadline`` expires part-way, the rest is appended cheaply (:func:`append_rest`),
-    so a construction never outlives its budget by more than one insertion.
+    so a construction never outlives its budget by more than one task's best insertion.
     """
     routes: Routes = [[] for _ in range(problem.n_vehicles)]
     depth = max(s.order for s in problem.specs) + 1
@@ -123,7 +123,8 @@ def fill(
 
     Without ``rng`` the best move over all pending tasks goes first; with it,
     tasks go in random order, each to its best slot (cheaper and more varied).
-    Once ``deadline`` has expired the rest is appended cheaply (:func:`append_rest`).
+    Once ``deadline`` has expired (checked before every task's best insertion, without
+    counting iterations) the rest is appended cheaply (:func:`append_rest`).
     """
     placed = {j for r in routes for j in r}
     pending = [j for j in pending if problem.pred[j] < 0 or problem.pred[j] in placed]
@@ -138,7 +139,13 @@ def fill(
         if deadline is not None and deadline.expired():
             append_rest(problem, routes, pending, name)
             return
-        moves = [(m, j) for j in pending if (m := best_insertion(problem, routes, j, name))]
+        moves = []
+        for j in pending:
+            if deadline is not None and deadline.timed_out():
+                append_rest(problem, routes, pending, name)
+                return
+            if move := best_insertion(problem, routes, j, name):
+                moves.append((move, j))
         if not moves:
             return
         (_, i, pos, _), j = max(moves, key=lambda mj: mj[0][0])

@@ -18,7 +18,10 @@
      resources by construction: only feasible candidates are kept.
 
    The best is polished by best-response moves. The search takes 85% of the
-   budget (30% up to 20 tasks).
+   budget (30% up to 20 tasks; all of it where the exact model is too large
+   to build in the rest). The equilibria take at most 30% of the search
+   budget, and every phase gets a share of what is left, so the whole run
+   ends within its limit at any scale.
 3. The rest of the budget goes to the exact model of
    :mod:`missions.allocators.exact`, hinted with the best plan; its answer
    is kept only if it ranks higher (so the search result is never lost). On
@@ -32,7 +35,7 @@ import random
 
 from missions.allocators import Allocation, register
 from missions.allocators.budget import Deadline
-from missions.allocators.exact import solve
+from missions.allocators.exact import arc_count, solve
 from missions.allocators.game import best_response, equilibria
 from missions.allocators.insertion import best_insertion, candidates, fill, remove
 from missions.evaluate import Evaluation, Problem, Routes
@@ -50,6 +53,11 @@ CHAIN_SHARE = 0.5
 """Share of ruins recreated chain by chain (the rest level by level)."""
 START_SHARE = 0.25
 """Share of the search budget each of the three equilibria gets as a start."""
+EQUILIBRIA_SHARE = 0.3
+"""Most of the search budget the three equilibria may take (large instances need it)."""
+BUILD_S_PER_ARC = 60e-6
+"""Rough time to build one arc of the exact model [s] (measured: 25-50 us on a loaded
+two-core machine); the exact phase is tried only where its model can be built in time."""
 
 
 def ruin(problem: Problem, routes: Routes, rng: random.Random) -> list[int]:
@@ -256,7 +264,9 @@ def search(problem: Problem, rng: random.Random, deadline: Deadline,
     different basins); the rest continues from the best plan, cooler.
     """
     if starts is None:
-        starts = [routes for _, routes in equilibria(problem, rng, deadline)]
+        found = deadline.share(EQUILIBRIA_SHARE)
+        starts = [routes for _, routes in equilibria(problem, rng, found)]
+        deadline.consume(found)
     results = []
     per_start = deadline.share(START_SHARE)
     for routes in starts:
@@ -268,7 +278,7 @@ def search(problem: Problem, rng: random.Random, deadline: Deadline,
         rest = deadline.share(0.95)
         best, best_routes = anneal(problem, best_routes, rng, rest, T_START / 10)
         deadline.consume(rest)
-    polished = best_response(problem, best_routes, rng, deadline.part(0.05))
+    polished = best_response(problem, best_routes, rng, deadline.share(1.0))
     return polished, best_routes
 
 
@@ -281,22 +291,33 @@ def lns(mission: Mission, *, seed: int = 0, time_limit_s: float | None = None,
     the whole budget goes to the search and the time-bound exact phase is
     skipped, so the plan depends on the seed only.
     """
-    return improve(Problem(mission), None, seed, time_limit_s, iterations)
+    deadline = Deadline(time_limit_s, default_s=5.0, iterations=iterations)
+    return improve(Problem(mission), None, seed, deadline)
 
 
-def improve(problem: Problem, starts: list[Routes] | None, seed: int = 0,
-            time_limit_s: float | None = None, iterations: int | None = None) -> Allocation:
-    """The search from ``starts`` (default: the game's equilibria), then the exact polish."""
+def improve(problem: Problem, starts: list[Routes] | None, seed: int,
+            total: Deadline) -> Allocation:
+    """The search from ``starts`` (default: the game's equilibria), then the exact polish.
+
+    ``total`` is the whole run's budget, already running (what came before counts).
+    """
     mission = problem.mission
-    total = Deadline(time_limit_s, default_s=5.0, iterations=iterations)
     rng = random.Random(seed)
-    share = 1.0 if iterations is not None else 0.3 if problem.n <= SMALL_TASKS else 0.85
-    best, routes = search(problem, rng, total.part(share), starts)
+    counted = total.iterations is not None
+    share = 1.0 if counted else 0.3 if problem.n <= SMALL_TASKS else 0.85
+    exact_fits = arc_count(problem) * BUILD_S_PER_ARC < (1 - share) * total.left() / 2
+    if not exact_fits:
+        share = 1.0
+    search_budget = total.share(share)
+    best, routes = search(problem, rng, search_budget, starts)
+    total.consume(search_budget)
     info: dict[str, float | int | str | bool] = {"search_utility": best.utility}
-    if iterations is not None:
+    if counted:
         info["exact_status"] = "skipped (iteration budget)"
+    elif not exact_fits:
+        info["exact_status"] = "skipped (model too large for the budget)"
     elif total.left() > 0.05:
-        exact, solver_info = solve(mission, total, seed, hint=routes)
+        exact, solver_info = solve(mission, total, seed, hint=routes, problem=problem)
         candidate = problem.evaluate(exact)
         info["exact_status"] = str(solver_info.get("status", "none"))
         info["proven"] = bool(solver_info.get("proven", False))

@@ -45,22 +45,27 @@ def pareto_archive(
     iterations: int | None = None,
 ) -> tuple[Problem, list[Member]]:
     """Run HS-MOPSO; the final archive as (objectives, keys, evaluation) triples."""
+    deadline = Deadline(time_limit_s, iterations=iterations)  # compiling counts against it
     rng, problem = random.Random(seed), Problem(mission)
-    deadline = Deadline(time_limit_s, iterations=iterations)
-    pool = swarm(problem, rng, 2 * POPULATION)
-    scored = [(objectives(problem, p.x)[0], p) for p in pool]
-    scored.sort(key=lambda s: (s[0][0], sum(dominates(o, s[0]) for o, _ in scored)))
-    particles = [p for _, p in scored[:POPULATION]]
+    pool = swarm(problem, rng, 2 * POPULATION, deadline)
+    evaluated = [(objectives(problem, p.x), p) for p in pool]
+    evaluated.sort(key=lambda s: (s[0][0][0], sum(dominates(o[0], s[0][0])
+                                                  for o, _ in evaluated)))
+    chosen = evaluated[:POPULATION]
+    particles = [p for _, p in chosen]
+    own = [scored[0] for scored, _ in chosen]  # each personal best's objectives, kept
     archive: list[Member] = []
-    for p in particles:
-        archive = _add(archive, (*objectives(problem, p.x), ), p.x)
+    for scored, p in chosen:
+        archive = _add(archive, scored, p.x)
     iteration = 0
     while iteration < ITERATIONS and not deadline.expired():
-        for p in particles:
+        for k, p in enumerate(particles):
+            if deadline.timed_out():
+                break
             move(rng, p, rng.choice(archive)[1], PAPER_C)
             objs, e = objectives(problem, p.x)
-            if not dominates(_own(problem, p.best_x), objs):
-                p.best_x = list(p.x)
+            if not dominates(own[k], objs):
+                p.best_x, own[k] = list(p.x), objs
             archive = _add(archive, (objs, e), p.x)
         iteration += 1
     return problem, archive
@@ -75,10 +80,6 @@ def mopso(mission: Mission, *, seed: int = 0, time_limit_s: float | None = None,
     _, keys, _ = max(archive, key=lambda m: m[2].key)
     return Allocation(problem.to_assignment(decode(problem, keys)),
                       {"archive_size": len(archive), "inertia": INERTIA})
-
-
-def _own(problem: Problem, keys: list[float]) -> tuple[float, ...]:
-    return objectives(problem, keys)[0]
 
 
 def _add(archive: list[Member], scored: tuple[tuple[float, ...], Evaluation],

@@ -101,7 +101,8 @@ def _read(manager: pywrapcp.RoutingIndexManager, model: pywrapcp.RoutingModel,
 
 
 def _plan(mission: Mission, seed: int, time_limit_s: float | None, makespan: bool) -> Assignment:
-    problem, deadline = Problem(mission), Deadline(time_limit_s, default_s=5.0)
+    deadline = Deadline(time_limit_s, default_s=5.0)
+    problem = Problem(mission)
     _refuse_chains(problem)
     initial = None
     if problem.n >= SPLIT_FROM:

@@ -34,10 +34,17 @@ class Particle:
     best: tuple[int, float]
 
 
-def swarm(problem: Problem, rng: random.Random, count: int) -> list[Particle]:
-    """``count`` particles at random positions, zero velocity."""
-    out = []
+def swarm(problem: Problem, rng: random.Random, count: int,
+          deadline: Deadline | None = None) -> list[Particle]:
+    """``count`` particles at random positions, zero velocity.
+
+    Fewer (at least one) when the wall-clock ``deadline`` runs out first:
+    scoring a particle of a 600-task mission takes tens of milliseconds.
+    """
+    out: list[Particle] = []
     for _ in range(count):
+        if out and deadline is not None and deadline.timed_out():
+            break
         x = [rng.random() for _ in range(2 * problem.n)]
         out.append(Particle(x, [0.0] * len(x), list(x), fitness(problem, x)))
     return out
@@ -55,14 +62,16 @@ def move(rng: random.Random, particle: Particle, leader: list[float], c: float) 
 
 def _run(mission: Mission, seed: int, time_limit_s: float | None, c: float,
          iterations: int | None = None) -> Allocation:
+    deadline = Deadline(time_limit_s, iterations=iterations)  # compiling counts against it
     rng, problem = random.Random(seed), Problem(mission)
-    deadline = Deadline(time_limit_s, iterations=iterations)
-    particles = swarm(problem, rng, POPULATION)
+    particles = swarm(problem, rng, POPULATION, deadline)
     leader = max(particles, key=lambda p: p.best)
     best, best_x = leader.best, list(leader.best_x)
     iteration = 0
     while iteration < ITERATIONS and not deadline.expired():
         for particle in particles:
+            if deadline.timed_out():
+                break
             move(rng, particle, best_x, c)
             value = fitness(problem, particle.x)
             if value > particle.best:

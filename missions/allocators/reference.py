@@ -44,7 +44,7 @@ def reference(
     deadline = Deadline(time_limit_s, default_s=30.0)
     problem = Problem(mission)
     hint = good_hint(problem, seed, deadline)
-    routes, info = solve(mission, deadline, seed, hint=hint)
+    routes, info = solve(mission, deadline, seed, hint=hint, problem=problem)
     info["hint"] = "game" if problem.n <= SMALL_TASKS else "lns"
     candidate, hinted = problem.evaluate(routes), problem.evaluate(hint)
     if candidate is None or (hinted is not None and hinted.key > candidate.key):

@@ -26,6 +26,12 @@ One routing vehicle per UAV, starting at its start position, with an open end
   task costs :data:`DROP_PENALTY` (100 units of ``U``), so the most tasks come
   first, as in every other ranking here.
 
+The matrices are built with numpy; a model whose matrices would pass
+:data:`MAX_MATRIX_ENTRIES` (200 vehicles and 600 tasks need 257 million
+integers) or that cannot be built within the budget is not solved, and the
+``game`` plan comes back instead (``info["model"]`` says so). The model's
+build counts against the time limit; OR-tools gets what is left.
+
 The search starts from the ``game`` allocator's best equilibrium
 (``ReadAssignmentFromRoutes``, within :data:`HINT_SHARE` of the budget;
 parallel cheapest insertion when the hint does not fit the model), then
@@ -42,8 +48,9 @@ from __future__ import annotations
 
 import math
 import random
-from collections.abc import Callable
+from typing import Any
 
+import numpy as np
 from ortools.constraint_solver import pywrapcp, routing_enums_pb2
 from ortools.util import optional_boolean_pb2
 
@@ -64,6 +71,8 @@ DIST_SCALE = 100
 TIME_SCALE = 1000
 """Milliseconds per second in the time dimension."""
 RES_SCALE = 1000
+MAX_MATRIX_ENTRIES = 40_000_000
+"""Largest model built (about 320 MB of transit matrices); 200 x 200 needs 257 million."""
 GLS_LAMBDA = 0.5
 """Guided local search penalty factor (OR-Tools' default 0.1 stalls on these models)."""
 EXTRA_OPERATORS = ("use_relocate_and_make_active", "use_extended_swap_active",
@@ -73,60 +82,126 @@ EXTRA_OPERATORS = ("use_relocate_and_make_active", "use_extended_swap_active",
 """Resource dimension units per unit of resource."""
 
 
-def _hint(problem: Problem, deadline: Deadline) -> Routes:
-    """The ``game`` allocator's best equilibrium within a tenth of the budget."""
+def _hint(problem: Problem, deadline: Deadline, share: float = HINT_SHARE) -> Routes:
+    """The ``game`` allocator's best equilibrium within ``share`` of what is left."""
     from missions.allocators.game import equilibria
 
-    found = equilibria(problem, random.Random(0), Deadline(HINT_SHARE * deadline.left()))
+    budget = deadline.share(share)
+    found = equilibria(problem, random.Random(0), budget)
+    deadline.consume(budget)
     return [list(r) for r in found[0][1]]
+
+
+def matrix_entries(problem: Problem) -> int:
+    """Integers in the model's transit matrices (two per vehicle and one shared)."""
+    nodes = problem.n + problem.n_vehicles + 1
+    return nodes * nodes * (2 * problem.n_vehicles + 1)
+
+
+class _Matrices:
+    """The transit matrices, built with numpy (see the module docstring for the units)."""
+
+    def __init__(self, problem: Problem) -> None:
+        p = self.p = problem
+        n, nodes = p.n, p.n + p.n_vehicles + 1
+        self.dist = np.zeros((nodes, nodes))
+        self.dist[:nodes - 1, :nodes - 1] = np.asarray(p.dist)
+        self.dist[:, n:] = 0.0  # into a start or the end: free
+        self.dist[nodes - 1, :] = 0.0
+        np.fill_diagonal(self.dist, 0.0)
+        self.service = np.zeros(nodes)
+        self.service[:n] = np.rint(TIME_SCALE * np.asarray(p.service))
+
+    def distance(self) -> list[list[int]]:
+        return np.ceil(DIST_SCALE * self.dist).astype(np.int64).tolist()
+
+    def arc_cost(self, i: int) -> list[list[int]]:
+        p, n = self.p, self.p.n
+        shortfall = np.zeros(self.dist.shape[0])
+        shortfall[:n] = 1 - np.asarray(p.match[i])
+        cost = np.rint(COST * (p.w_dist * self.dist + p.w_match * shortfall[None, :]))
+        cost[:, n:] = 0
+        cost[-1, :] = 0
+        np.fill_diagonal(cost, 0)
+        return cost.astype(np.int64).tolist()
+
+    def time(self, i: int) -> list[list[int]]:
+        flight = np.ceil(TIME_SCALE * self.dist / self.p.speed[i])
+        return (flight + self.service[:, None]).astype(np.int64).tolist()
 
 
 def solve(
     problem: Problem, deadline: Deadline
 ) -> tuple[Routes, dict[str, float | int | str | bool]]:
-    """Build and solve the routing model within ``deadline``."""
+    """Build and solve the routing model within ``deadline``.
+
+    A model too large for memory (:data:`MAX_MATRIX_ENTRIES`) or to build
+    within the budget is not solved: the hint comes back (``info["model"]``).
+    """
     p = problem
-    n, vehicles = p.n, p.n_vehicles
+    if matrix_entries(p) > MAX_MATRIX_ENTRIES:
+        return _hint(p, deadline, 1.0), {"model": "too large, game plan returned"}
     hint = _hint(p, deadline)
+    try:
+        model, manager, params = _build(p, deadline)
+    except OutOfTime:
+        return hint, {"model": "not built in time, game plan returned"}
+    initial = model.ReadAssignmentFromRoutes(hint, True)
+    status: dict[str, float | int | str | bool] = {"hinted": initial is not None}
+    params.time_limit.FromMilliseconds(max(10, int(1000 * deadline.left())))
+    if initial is not None:
+        solution = model.SolveFromAssignmentWithParameters(initial, params)
+    else:
+        solution = model.SolveWithParameters(params)
+    status["routing_status"] = int(model.status())
+    if solution is None:
+        return hint, status
+    routes = [_read(manager, model, solution, i, p.n) for i in range(p.n_vehicles)]
+    found, given = p.evaluate(routes), p.evaluate(hint)
+    if found is None or (given is not None and given.key > found.key):
+        status["kept_hint"] = True
+        return hint, status
+    return routes, status
+
+
+class OutOfTime(Exception):
+    """The model could not be built within the budget."""
+
+
+def _build(p: Problem, deadline: Deadline) -> tuple[
+        pywrapcp.RoutingModel, pywrapcp.RoutingIndexManager, Any]:
+    """The closed routing model, its index manager and its search parameters."""
+    n, vehicles = p.n, p.n_vehicles
     end = n + vehicles
     manager = pywrapcp.RoutingIndexManager(end + 1, vehicles,
                                            [n + i for i in range(vehicles)], [end] * vehicles)
     model = pywrapcp.RoutingModel(manager)
-    # matrices indexed by node (tasks, starts, the shared end): no Python callbacks in the search
-    nodes = end + 1
+    matrices = _Matrices(p)
 
-    def matrix(value: Callable[[int, int, int], int], i: int = 0) -> list[list[int]]:
-        return [[0 if v >= n or u == end or u == v else value(i, u, v) for v in range(nodes)]
-                for u in range(nodes)]
-
-    def arc_cost(i: int, u: int, v: int) -> int:
-        return round(COST * (p.w_dist * p.dist[u][v] + p.w_match * (1 - p.match[i][v])))
-
-    def flight_ms(i: int, u: int, v: int) -> int:
-        return math.ceil(TIME_SCALE * p.dist[u][v] / p.speed[i])
+    def check() -> None:
+        if deadline.timed_out():
+            raise OutOfTime
 
     for i in range(vehicles):
-        model.SetArcCostEvaluatorOfVehicle(model.RegisterTransitMatrix(matrix(arc_cost, i)), i)
-
-    dist = matrix(lambda _, u, v: math.ceil(DIST_SCALE * p.dist[u][v]))
+        check()
+        model.SetArcCostEvaluatorOfVehicle(model.RegisterTransitMatrix(matrices.arc_cost(i)), i)
     model.AddDimensionWithVehicleCapacity(
-        model.RegisterTransitMatrix(dist), 0,
+        model.RegisterTransitMatrix(matrices.distance()), 0,
         [math.floor(DIST_SCALE * r) for r in p.max_range], True, "distance")
     for name in sorted({r for r in p.resource if r is not None}):
         use = [round(RES_SCALE * p.use[j]) if j < n and p.resource[j] == name else 0
-               for j in range(nodes)]
+               for j in range(end + 1)]
         model.AddDimensionWithVehicleCapacity(
             model.RegisterUnaryTransitVector(use), 0,
-            [int(RES_SCALE * c.get(name, 0.0)) for c in p.capacity], True, f"res_{name}")
+            [math.floor(RES_SCALE * c.get(name, 0.0) + 1e-6) for c in p.capacity], True,
+            f"res_{name}")
 
     horizon = int(TIME_SCALE * (sum(p.service) + sum(
         r / s for r, s in zip(p.max_range, p.speed, strict=True)))) + 1
     time_callbacks = []
     for i in range(vehicles):
-        flight = matrix(flight_ms, i)
-        for u in range(n):  # the service at the node left
-            flight[u] = [t + round(TIME_SCALE * p.service[u]) for t in flight[u]]
-        time_callbacks.append(model.RegisterTransitMatrix(flight))
+        check()
+        time_callbacks.append(model.RegisterTransitMatrix(matrices.time(i)))
     model.AddDimensionWithVehicleTransits(time_callbacks, horizon, horizon, True, "time")
     time = model.GetDimensionOrDie("time")
     # the finish time of each vehicle, waits included: the span of its time dimension
@@ -157,22 +232,9 @@ def solve(
     for name in EXTRA_OPERATORS:
         setattr(ops, name, optional_boolean_pb2.BOOL_TRUE)
     params.time_limit.FromMilliseconds(max(10, int(1000 * deadline.left())))
+    check()
     model.CloseModelWithParameters(params)
-    initial = model.ReadAssignmentFromRoutes(hint, True)
-    status: dict[str, float | int | str | bool] = {"hinted": initial is not None}
-    if initial is not None:
-        solution = model.SolveFromAssignmentWithParameters(initial, params)
-    else:
-        solution = model.SolveWithParameters(params)
-    status["routing_status"] = int(model.status())
-    if solution is None:
-        return hint, status
-    routes = [_read(manager, model, solution, i, n) for i in range(vehicles)]
-    found, given = p.evaluate(routes), p.evaluate(hint)
-    if found is None or (given is not None and given.key > found.key):
-        status["kept_hint"] = True
-        return hint, status
-    return routes, status
+    return model, manager, params
 
 
 def repair(problem: Problem, routes: Routes) -> int:
@@ -206,7 +268,7 @@ def repair(problem: Problem, routes: Routes) -> int:
 @register("routing")
 def routing(mission: Mission, *, seed: int = 0, time_limit_s: float | None = None) -> Allocation:
     """OR-Tools routing with cross-vehicle precedence (see the module docstring)."""
-    deadline = Deadline(time_limit_s, default_s=5.0)
+    deadline = Deadline(time_limit_s, default_s=5.0)  # compiling counts against it
     problem = Problem(mission)
     routes, info = solve(problem, deadline)
     info["repaired"] = repair(problem, routes)
