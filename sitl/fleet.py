@@ -31,6 +31,8 @@ SPAWN_ROW = 10
 """Vehicles per spawn row."""
 
 
+BATCH_MIN_VEHICLES = 10
+"""From this fleet size on, the batched cascade is cheaper than one scalar cascade each."""
 _NO_TARGET = Target(velocity=(0.0, 0.0, 0.0))
 """Stands in for an idle vehicle in the batch (its motors are not commanded from it)."""
 
@@ -130,8 +132,10 @@ class Fleet:
         self._selector = selectors.DefaultSelector()
         self._stop = False
         model = MODELS[config.model]
-        self.autopilot = BatchAutopilot(model, config.vehicles, self.clock.dt)
-        """Every vehicle's cascade in one batch (column i: `vehicles[i]`)."""
+        self.autopilot: BatchAutopilot | None = None
+        """Every vehicle's cascade in one batch (column i: `vehicles[i]`); None: each its own."""
+        if config.vehicles >= BATCH_MIN_VEHICLES:
+            self.autopilot = BatchAutopilot(model, config.vehicles, self.clock.dt)
         self._engaged = np.zeros(config.vehicles, dtype=bool)
         try:
             for sysid in config.sysids:
@@ -200,12 +204,23 @@ class Fleet:
         self._engaged = engaged
         if not engaged.any():
             return [[0.0] * 4 for _ in targets]
+        if self.autopilot is None:
+            return [
+                [0.0] * 4 if t is None else self._scalar(v, t, bool(f))
+                for v, t, f in zip(self.vehicles, targets, fresh, strict=True)
+            ]
         if fresh.any():
             self.autopilot.reset(fresh)
         states = state_matrix([vehicle.state for vehicle in self.vehicles])
         batch = TargetArrays.from_targets([_NO_TARGET if t is None else t for t in targets])
         rpm: list[list[float]] = self.autopilot.update(states, batch).T.tolist()
         return rpm
+
+    @staticmethod
+    def _scalar(vehicle: SimVehicle, target: Target, fresh: bool) -> list[float]:
+        if fresh:
+            vehicle.autopilot.reset()
+        return vehicle.autopilot.update(vehicle.state, target)
 
     def poll(self, timeout_s: float = 0.0) -> None:
         """Service every endpoint with waiting datagrams, waiting up to `timeout_s` [s]."""

@@ -149,6 +149,7 @@ class World:
         self.client: int = p.connect(p.GUI if gui else p.DIRECT)
         self._gui = gui
         self._bodies: list[_Body] = []
+        self._snapshots: dict[int, list[tuple[list[float], list[float]]]] = {}
         self.wind_enu: tuple[float, float, float] = (0.0, 0.0, 0.0)
         """Steady wind [m/s; ENU]: drag acts on the velocity relative to the air."""
         cid = self.client
@@ -216,6 +217,20 @@ class World:
         body.rpm = [motor_rpm] * 4
         body.rpm_cmd = [motor_rpm] * 4
         self._read_state(body)
+
+    def snapshot(self) -> int:
+        """Save the whole world (PyBullet state and motor lags); an id for `restore`."""
+        sid = int(p.saveState(physicsClientId=self.client))
+        self._snapshots[sid] = [(list(b.rpm), list(b.rpm_cmd)) for b in self._bodies]
+        return sid
+
+    def restore(self, snapshot_id: int) -> None:
+        """Put the world back as `snapshot` saved it, and forget the snapshot."""
+        p.restoreState(stateId=snapshot_id, physicsClientId=self.client)
+        p.removeState(snapshot_id, physicsClientId=self.client)
+        for body, (rpm, cmd) in zip(self._bodies, self._snapshots.pop(snapshot_id), strict=True):
+            body.rpm, body.rpm_cmd = rpm, cmd
+            self._read_state(body)
 
     def __len__(self) -> int:
         return len(self._bodies)

@@ -1,0 +1,132 @@
+"""The process part of ``swarmlink bench sitl``: one fleet as K real processes.
+
+The fleet runs as ``python -m sitl --processes K --speedup 0``; the bench's
+ground station flies every vehicle over MAVLink and reads each process's
+clock from its telemetry. Only LOCAL_POSITION_NED is decoded (picked by the
+message id in the MAVLink 2 header), so the bench takes little of the CPU it
+measures. The fleet's real-time factor is its slowest process's.
+"""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from typing import IO
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+from sitl.bench import POINT_EVERY_S, BenchConfig, GroundStation, free_base_port
+from sitl.fleet import FleetConfig
+from sitl.multiprocess import split
+
+_LPN = mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED
+_STARTUP_S = 120.0
+"""Wall-time bound on start-up and take-off [s]."""
+
+
+@dataclass
+class ProcessResult:
+    """One run of the fleet as `processes` processes."""
+
+    vehicles: int
+    processes: int
+    rtf: float
+    """Slowest process: sim seconds per wall second over the window."""
+    rtf_per_process: list[float]
+    flying: int
+
+
+def _is_lpn(data: bytes) -> bool:
+    return len(data) > 10 and data[0] == 0xFD and int.from_bytes(data[7:10], "little") == _LPN
+
+
+class _Watch:
+    """Latest (sim time [s], altitude [m], wall time seen [s]) per system id."""
+
+    def __init__(self, gcs: GroundStation) -> None:
+        self.gcs = gcs
+        self.seen: dict[int, tuple[float, float, float]] = {}
+
+    def update(self) -> None:
+        now = time.monotonic()
+        for data in self.gcs.drain(_is_lpn):
+            for msg in self.gcs.mav.parse_buffer(data) or []:
+                if msg.get_type() == "LOCAL_POSITION_NED":
+                    self.seen[msg.get_srcSystem()] = (msg.time_boot_ms / 1000.0, -msg.z, now)
+
+    def sim_s(self, sysid: int) -> float:
+        return self.seen[sysid][0] if sysid in self.seen else 0.0
+
+
+def _check_alive(proc: subprocess.Popen[bytes], log: IO[str]) -> None:
+    if proc.poll() is not None:
+        log.seek(0)
+        raise RuntimeError(f"sitl exited with {proc.returncode}:\n{log.read()[-2000:]}")
+
+
+def _take_off(
+    proc: subprocess.Popen[bytes], watch: _Watch, n: int, spacing: float, log: IO[str]
+) -> int:
+    """Command every vehicle until all fly above 2 m (bounded); how many fly."""
+    gcs, deadline = watch.gcs, time.monotonic() + _STARTUP_S
+    next_cmd, pointed = 0.0, False
+    while time.monotonic() < deadline:
+        _check_alive(proc, log)
+        watch.update()
+        up = [s for s in range(1, n + 1) if s in watch.seen and watch.seen[s][1] > 2.0]
+        if len(up) == n and pointed:
+            return n
+        if time.monotonic() >= next_cmd:
+            next_cmd = time.monotonic() + 0.25
+            for sysid in range(1, n + 1):
+                if sysid in up:
+                    gcs.fly_to_random_point(sysid, spacing)
+                else:
+                    gcs.take_off(sysid)
+            pointed = len(up) == n
+        time.sleep(0.01)
+    raise RuntimeError(f"only {len(up)} of {n} vehicles took off in {_STARTUP_S:.0f} s")
+
+
+def run_processes(n: int, processes: int, cfg: BenchConfig) -> ProcessResult:
+    """Fly `n` vehicles split over `processes` processes; time each process's clock."""
+    base = free_base_port(n)
+    gcs = GroundStation(base, cfg.seed)
+    spacing = FleetConfig().spacing_m
+    argv = [sys.executable, "-m", "sitl", "-n", str(n), "--processes", str(processes),
+            "--speedup", "0", "--base-port", str(base), "--out", f"127.0.0.1:{gcs.port}",
+            "--no-gcs", "--model", cfg.model, "--log-level", "WARNING"]  # fmt: skip
+    log = tempfile.TemporaryFile(mode="w+")
+    proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=log, stderr=log)
+    watch = _Watch(gcs)
+    firsts = [first for first, _ in split(n, 1, processes)]
+    try:
+        flying = _take_off(proc, watch, n, spacing, log)
+        start = {p: watch.seen[p] for p in firsts}
+        next_point = watch.sim_s(firsts[0]) + POINT_EVERY_S
+        while min(watch.sim_s(p) - start[p][0] for p in firsts) < cfg.process_window_s:
+            _check_alive(proc, log)
+            time.sleep(0.02)
+            watch.update()
+            if watch.sim_s(firsts[0]) >= next_point:
+                next_point += POINT_EVERY_S
+                for sysid in range(1, n + 1):
+                    gcs.heartbeat(sysid)
+                    gcs.fly_to_random_point(sysid, spacing)
+        rtfs = [(watch.seen[p][0] - start[p][0]) / (watch.seen[p][2] - start[p][2])
+                for p in firsts]  # fmt: skip
+        return ProcessResult(n, processes, min(rtfs), rtfs, flying)
+    finally:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGTERM)
+            try:
+                proc.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+        gcs.close()
+        log.close()
