@@ -172,6 +172,9 @@ def build_parser() -> argparse.ArgumentParser:
     bench_kinds = bench.add_subparsers(dest="bench_kind", required=True, metavar="KIND")
     missions_cli.add_bench_subcommands(bench_kinds)
     policies_cli.add_bench_subcommands(bench_kinds)
+    from sitl import bench_cli as sitl_bench_cli
+
+    sitl_bench_cli.add_bench_subcommands(bench_kinds)
     evaluate = sub.add_parser("eval", help="evaluations (controller, ...)")
     eval_kinds = evaluate.add_subparsers(dest="eval_kind", required=True, metavar="KIND")
     policies_cli.add_eval_subcommands(eval_kinds)
