@@ -19,6 +19,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from itertools import chain
 
 import numpy as np
 
@@ -34,8 +35,11 @@ _ZERO3 = (0.0, 0.0, 0.0)
 
 def state_matrix(states: Sequence[RigidState]) -> np.ndarray:
     """Stack live vehicle states into an (18, N) array, one column per vehicle."""
-    rows = [(s.x, s.y, s.z, s.vx, s.vy, s.vz, s.p, s.q, s.r, *s.rot) for s in states]
-    return np.array(rows, dtype=float).reshape(len(states), STATE_ROWS).T.copy()
+    flat = chain.from_iterable(
+        (s.x, s.y, s.z, s.vx, s.vy, s.vz, s.p, s.q, s.r, *s.rot) for s in states
+    )
+    n = len(states)
+    return np.fromiter(flat, dtype=float, count=n * STATE_ROWS).reshape(n, STATE_ROWS).T.copy()
 
 
 @dataclass

@@ -15,7 +15,7 @@ from sitl.frames import (
     enu_to_geodetic,
     enu_to_ned,
     flu_to_frd,
-    quat_enu_flu_to_euler_ned_frd,
+    rot_enu_flu_to_euler_ned_frd,
     yaw_enu_to_ned,
 )
 from sitl.vehicle import SimVehicle
@@ -146,7 +146,7 @@ class Telemetry:
     def attitude(self, boot_ms: int) -> Message:
         """ATTITUDE: Euler angles of the FRD body in NED, FRD body rates."""
         s = self.vehicle.state
-        roll, pitch, yaw = quat_enu_flu_to_euler_ned_frd(s.qx, s.qy, s.qz, s.qw)
+        roll, pitch, yaw = rot_enu_flu_to_euler_ned_frd(s.rot)
         p, q, r = flu_to_frd(s.p, s.q, s.r)
         return self.mav.attitude_encode(boot_ms, roll, pitch, yaw, p, q, r)
 
