@@ -1,60 +1,45 @@
-"""ArduCopter emulation: modes, arming, take-off, landing, RTL and failsafes.
+"""ArduCopter emulation: modes, arming, home, take-off, landing and RTL.
 
 The state machine of one vehicle, independent of sockets and of MAVLink
 encoding: the link layer turns messages into calls here, and every control
 step `Copter.update` turns the state into a `Target` for the autopilot.
 Positions are in the simulator's ENU frame [m], ground reference point, with
-z = 0 on the ground. Times are sim time [s].
+z = 0 on the ground. Times are sim time [s]. Events a ground station should
+hear about (armed, took off, failsafes, refusals) are queued in `texts` as
+(severity, text) pairs for STATUSTEXT.
 """
 
 from __future__ import annotations
 
 import logging
 import math
-from enum import IntEnum
+from typing import TYPE_CHECKING
 
 from sitl.autopilot import Target, Vec3
 from sitl.battery import Battery
+from sitl.modes import ARMABLE_MODES, LandedState, Mode, Result, Severity
 from sitl.params import ParamTable
 from sitl.physics import RigidState
 
+if TYPE_CHECKING:
+    from sitl.auto import AutoMission
+    from sitl.failsafe import Failsafes
+
 logger = logging.getLogger(__name__)
 
+__all__ = ["Copter", "LandedState", "Mode", "Result", "Severity"]
+
 GROUND_Z_M = 0.08
-"""Height below which a slow vehicle counts as on the ground [m]."""
+"""Height (world z, the ground is flat at 0) below which a slow vehicle is on the ground [m]."""
 AIRBORNE_Z_M = 0.3
-"""Height above which a vehicle taking off accepts guided set-points [m]."""
-
-
-class Mode(IntEnum):
-    """ArduCopter flight modes (HEARTBEAT custom_mode numbers)."""
-
-    STABILIZE = 0
-    ALT_HOLD = 2
-    AUTO = 3
-    GUIDED = 4
-    LOITER = 5
-    RTL = 6
-    LAND = 9
-
-
-class Result(IntEnum):
-    """Outcome of a command, numbered as MAV_RESULT."""
-
-    ACCEPTED = 0
-    TEMPORARILY_REJECTED = 1
-    DENIED = 2
-    UNSUPPORTED = 3
-    FAILED = 4
-
-
-class LandedState(IntEnum):
-    """Landed state, numbered as MAV_LANDED_STATE."""
-
-    ON_GROUND = 1
-    IN_AIR = 2
-    TAKEOFF = 3
-    LANDING = 4
+"""Height above the take-off point at which a take-off counts as airborne [m]."""
+BOOT_S = 1.0
+"""Sim time the vehicle spends initialising; arming is refused until then [s]."""
+TAKEOFF_MODES = frozenset({Mode.GUIDED, Mode.LOITER, Mode.POSHOLD, Mode.ALT_HOLD})
+"""Modes with a MAVLink take-off (ArduCopter's `has_user_takeoff`)."""
+CRASH_TILT_RAD = math.radians(60.0)
+CRASH_S = 2.0
+"""Tilted past CRASH_TILT_RAD for CRASH_S while armed and airborne: a crash (ArduCopter's check)."""
 
 
 class Copter:
@@ -63,45 +48,106 @@ class Copter:
     Args:
         params: The vehicle's parameter table (ArduCopter units).
         battery: The vehicle's battery.
-        home_enu: Where RTL returns to: the vehicle's spawn point [m; ENU].
+        home_enu: Initial home, where RTL returns until arming resets it [m; ENU].
+        decel_mps2: Horizontal deceleration used to place stopping points [m/s^2].
     """
 
-    def __init__(self, params: ParamTable, battery: Battery, home_enu: Vec3) -> None:
+    def __init__(
+        self, params: ParamTable, battery: Battery, home_enu: Vec3, decel_mps2: float = 3.0
+    ) -> None:
         self.params = params
         self.battery = battery
         self.home_enu = home_enu
+        self.decel_mps2 = decel_mps2
         self.mode = Mode.STABILIZE
         self.armed = False
         self.landed = LandedState.ON_GROUND
+        self.crashed = False
+        self.crashes = 0
+        self.texts: list[tuple[Severity, str]] = []
+        self.speed_xy: float | None = None
+        """Horizontal speed set by DO_CHANGE_SPEED for this mode [m/s]; None: WPNAV_SPEED."""
+        self.yaw_target: float | None = None
+        """Heading held by CONDITION_YAW [rad; ENU], None: keep the present heading."""
+        self.state = RigidState()
+        self.auto: AutoMission | None = None
+        """The AUTO mission runner (set by the vehicle)."""
+        self.failsafe: Failsafes | None = None
+        """The failsafe monitor (set by the vehicle)."""
         self._hold: Vec3 = home_enu
         self._guided: Target | None = None
-        self._setpoint_t = 0.0
+        self._guided_at = 0.0
         self._takeoff_alt = 0.0
-        self._rtl_phase = ""
+        self._takeoff_from = 0.0
+        self._rtl_phase = "climb"
+        self._rtl_loiter_since: float | None = None
         self._still_since: float | None = None
-        self._armed_at = 0.0
-        self._battery_fs = False
+        self._ground_since = 0.0
+        self._tilted_since: float | None = None
         self._now = 0.0
-        self._z = 0.0
+
+    # --- reports -------------------------------------------------------------------
+
+    def say(self, severity: Severity, text: str) -> None:
+        """Queue a STATUSTEXT for the ground stations (and log it)."""
+        self.texts.append((severity, text))
+        logger.info("%s", text)
+
+    @property
+    def booting(self) -> bool:
+        """True while the vehicle is still initialising."""
+        return self._now < BOOT_S
 
     @property
     def flying(self) -> bool:
         """True once the vehicle has left the ground."""
         return self.landed in (LandedState.IN_AIR, LandedState.LANDING) or (
-            self.landed is LandedState.TAKEOFF and self._z > AIRBORNE_Z_M
+            self.landed is LandedState.TAKEOFF and self.state.z > self._takeoff_from + AIRBORNE_Z_M
         )
 
+    @property
+    def guided_target(self) -> Target | None:
+        """The guided set-point being flown, None if there is none."""
+        return self._guided if self.mode is Mode.GUIDED else None
+
+    @property
+    def height_m(self) -> float:
+        """Height above home [m]."""
+        return self.state.z - self.home_enu[2]
+
+    def prearm_failure(self) -> str | None:
+        """Why arming would be refused now, or None if it would succeed."""
+        if self.booting:
+            return "PreArm: Initialising"
+        if self.crashed:
+            return "PreArm: Crashed; disarm to reset"
+        if self.failsafe is not None:
+            reason = self.failsafe.prearm_failure(self)
+            if reason is not None:
+                return reason
+        if self.mode not in ARMABLE_MODES:
+            return "Arm: Mode not armable"
+        return None
+
+    # --- commands ------------------------------------------------------------------
+
     def arm(self, force: bool = False) -> Result:
-        """Arm the motors; only on the ground and not in an automatic mode."""
+        """Arm the motors; checks as ArduCopter unless `force`; home is set here."""
         if self.armed:
             return Result.ACCEPTED
-        if not force and (
-            self.landed is not LandedState.ON_GROUND
-            or self.mode in (Mode.AUTO, Mode.RTL, Mode.LAND)
-        ):
-            return Result.DENIED
-        self.armed, self._armed_at = True, self._now
-        logger.info("armed in %s", self.mode.name)
+        if not force:
+            if self.landed is not LandedState.ON_GROUND:
+                return self._refuse("Arm: Vehicle is flying")
+            reason = self.prearm_failure()
+            if reason is not None:
+                if self.booting:
+                    self.say(Severity.CRITICAL, reason)
+                    return Result.TEMPORARILY_REJECTED
+                return self._refuse(reason)
+        self.armed, self.crashed = True, False
+        self._ground_since = self._now
+        self.home_enu = self.state.position
+        self.say(Severity.INFO, "Arming motors")
         return Result.ACCEPTED
 
     def disarm(self, force: bool = False) -> Result:
@@ -109,45 +155,47 @@ class Copter:
         if not self.armed:
             return Result.ACCEPTED
         if self.landed is not LandedState.ON_GROUND and not force:
-            return Result.DENIED
-        self.armed = False
-        self._guided = None
-        logger.info("disarmed")
+            return self._refuse("Disarm: vehicle is flying")
+        self._disarm("Disarming motors")
         return Result.ACCEPTED
 
-    def set_mode(self, mode: int, state: RigidState) -> Result:
+    def set_mode(self, mode: int, reason: str = "") -> Result:
         """Switch flight mode (an ArduCopter custom_mode number)."""
         try:
             new = Mode(mode)
         except ValueError:
-            return Result.DENIED
-        if new is Mode.AUTO:
-            return Result.DENIED
+            return self._refuse(f"Mode change to {mode} failed: no such mode")
         if new is self.mode:
             return Result.ACCEPTED
-        self.mode = new
-        self._hold = state.position
-        self._guided = None
-        self._rtl_phase = "climb"
-        if self.landed in (LandedState.TAKEOFF, LandedState.LANDING):
-            self.landed = LandedState.IN_AIR
-        logger.info("mode %s", new.name)
+        if new is Mode.AUTO and not self._auto_can_start():
+            return Result.FAILED
+        self._enter(new)
+        logger.info("mode %s%s", new.name, f" ({reason})" if reason else "")
         return Result.ACCEPTED
 
-    def takeoff(self, alt_m: float, state: RigidState) -> Result:
-        """Climb to `alt_m` [m above home] and hold; armed, GUIDED, on the ground only."""
-        if not self.armed or self.mode is not Mode.GUIDED or not math.isfinite(alt_m):
-            return Result.DENIED
-        if alt_m <= 0.0:
-            return Result.DENIED
-        if self.landed is not LandedState.ON_GROUND:
-            return Result.TEMPORARILY_REJECTED
+    def takeoff(self, alt_m: float) -> Result:
+        """Climb to `alt_m` [m above home] and hold; 0 climbs to PILOT_TKOFF_ALT."""
+        if not math.isfinite(alt_m) or alt_m < 0.0:
+            return self._refuse(f"Takeoff: bad altitude {alt_m}")
+        if alt_m == 0.0:
+            alt_m = self.params["PILOT_TKOFF_ALT"] / 100.0
+        if not self.armed:
+            return self._refuse("Takeoff: not armed")
+        if self.mode not in TAKEOFF_MODES:
+            return self._refuse(f"Takeoff: not supported in {self.mode.name}")
+        if self.landed is not LandedState.ON_GROUND or alt_m <= self.height_m:
+            return self._refuse("Takeoff: already flying")
+        self.start_takeoff(alt_m)
+        return Result.ACCEPTED
+
+    def start_takeoff(self, alt_m: float) -> None:
+        """Begin a vertical climb to `alt_m` above home (commands and AUTO)."""
         self._takeoff_alt = alt_m
-        self._hold = (state.x, state.y, alt_m)
+        self._takeoff_from = self.state.z
+        self._hold = (self.state.x, self.state.y, self.home_enu[2] + alt_m)
         self._guided = None
         self.landed = LandedState.TAKEOFF
         logger.info("take-off to %.1f m", alt_m)
-        return Result.ACCEPTED
 
     def set_guided_target(self, target: Target) -> bool:
         """Follow `target` if armed, airborne and in GUIDED; False if ignored."""
@@ -155,40 +203,80 @@ class Copter:
             return False
         if self.landed is LandedState.TAKEOFF:
             self.landed = LandedState.IN_AIR
+        yaw = target.yaw if target.yaw is not None or target.yaw_rate is not None else None
         self._guided = Target(
-            position=target.position, velocity=target.velocity, yaw=target.yaw,
-            yaw_rate=target.yaw_rate, max_speed_xy=self._wpnav_speed(),
+            position=target.position, velocity=target.velocity,
+            yaw=yaw if yaw is not None else self.yaw_target, yaw_rate=target.yaw_rate,
+            max_speed_xy=self.wp_speed(),
         )  # fmt: skip
-        self._setpoint_t = self._now
+        self._guided_at = self._now
         return True
+
+    def goto(self, position: Vec3, yaw: float | None = None) -> bool:
+        """Fly to `position` [m; ENU] in GUIDED (DO_REPOSITION, guided MISSION_ITEM)."""
+        if yaw is not None:
+            self.yaw_target = yaw
+        return self.set_guided_target(Target(position=position, yaw=yaw))
+
+    def set_home(self, home_enu: Vec3) -> None:
+        """Move home, where RTL returns and altitudes are measured from [m; ENU]."""
+        self.home_enu = home_enu
+        logger.info("home set to (%.1f, %.1f, %.1f)", *home_enu)
+
+    def wp_speed(self) -> float:
+        """Horizontal navigation speed [m/s]: DO_CHANGE_SPEED's, else WPNAV_SPEED."""
+        base = self.params["WPNAV_SPEED"] / 100.0
+        return base if self.speed_xy is None else self.speed_xy
+
+    def set_yaw(self, yaw_enu: float) -> None:
+        """Hold heading `yaw_enu` [rad; ENU] in GUIDED and AUTO (CONDITION_YAW)."""
+        self.yaw_target = yaw_enu
+        if self._guided is not None:
+            g = self._guided
+            self._guided = Target(g.position, g.velocity, yaw_enu, None, g.max_speed_xy)
+
+    # --- the control step ----------------------------------------------------------
 
     def update(self, s: RigidState, now: float, dt: float) -> Target | None:
         """Advance the state machine; the autopilot target, or None for motors idle/off."""
-        self._now, self._z = now, s.z
+        self._now, self.state = now, s
         self._update_landed(s, now)
-        self._check_battery(s)
+        self._check_crash(s, now)
+        if self.failsafe is not None:
+            self.failsafe.update(self, now)
         if not self.armed:
             return None
         if self.landed is LandedState.ON_GROUND:
-            delay = self.params["DISARM_DELAY"]
-            if self.mode is Mode.LAND or (delay > 0 and now - self._armed_at > delay):
-                logger.info("disarmed on the ground in %s", self.mode.name)
-                self.armed = False
+            self._auto_disarm(now)
+            if self.mode is Mode.AUTO and self.auto is not None and self.armed:
+                return self.auto.target(self, s, now)
             return None
-        return self._mode_target(s, now)
+        target = self._mode_target(s, now)
+        if target is None:
+            return None
+        if target.yaw is None and target.yaw_rate is None and self.yaw_target is not None:
+            if self.mode in (Mode.GUIDED, Mode.AUTO):
+                target = Target(target.position, target.velocity, self.yaw_target, None,
+                                target.max_speed_xy)  # fmt: skip
+        return target
 
-    def _mode_target(self, s: RigidState, now: float) -> Target:
+    def _mode_target(self, s: RigidState, now: float) -> Target | None:
         if self.landed is LandedState.TAKEOFF:
-            if s.z >= 0.95 * self._takeoff_alt:
+            if s.z >= self._hold[2] - 0.05 * self._takeoff_alt:
                 self.landed = LandedState.IN_AIR
+                self.say(Severity.INFO, f"Took off to {self._takeoff_alt:.1f} m")
+                if self.mode is Mode.AUTO and self.auto is not None:
+                    self.auto.takeoff_done(self)
             return Target(position=self._hold)
         if self.mode is Mode.LAND:
-            return self._land_target(s, self._hold)
+            return self.land_target(s, self._hold)
         if self.mode is Mode.RTL:
-            return self._rtl_target(s)
+            return self.rtl_target(s, now)
         if self.mode is Mode.GUIDED:
             return self._guided_target(s, now)
-        if self.mode is Mode.LOITER:
+        if self.mode is Mode.AUTO and self.auto is not None:
+            return self.auto.target(self, s, now)
+        if self.mode in (Mode.LOITER, Mode.POSHOLD, Mode.BRAKE):
             return Target(position=self._hold)
         return Target(velocity=(0.0, 0.0, 0.0))
 
@@ -196,32 +284,91 @@ class Copter:
         g = self._guided
         if g is None:
             return Target(position=self._hold)
-        if g.velocity is not None and now - self._setpoint_t > self.params["GUID_TIMEOUT"]:
-            self._hold = g.position if g.position is not None else s.position
+        if g.velocity is not None and now - self._guided_at > self.params["GUID_TIMEOUT"]:
+            self._hold = g.position if g.position is not None else self.stopping_point(s)
             self._guided = None
-            logger.info("guided set-points timed out; holding position")
+            logger.info("guided velocity set-point timed out; stopping")
             return Target(position=self._hold)
         return g
 
-    def _rtl_target(self, s: RigidState) -> Target:
-        hx, hy, _ = self.home_enu
-        alt = max(self.params["RTL_ALT"] / 100.0, self._hold[2])
+    def restart_rtl(self) -> None:
+        """Start an RTL from here (RTL mode, or an RTL item in AUTO)."""
+        self._hold = self.state.position
+        self._rtl_phase = "climb"
+
+    def rtl_target(self, s: RigidState, now: float) -> Target:
+        """RTL: climb to RTL_ALT, return, loiter RTL_LOIT_TIME above home, land."""
+        hx, hy, hz = self.home_enu
+        alt = hz + max(self.params["RTL_ALT"] / 100.0, self._hold[2] - hz)
+        speed = self.wp_speed()
         if self._rtl_phase == "climb":
             if s.z >= alt - 0.5:
                 self._rtl_phase = "return"
             return Target(position=(self._hold[0], self._hold[1], alt))
         if self._rtl_phase == "return":
             if math.hypot(hx - s.x, hy - s.y) < 0.5 and math.hypot(s.vx, s.vy) < 0.5:
+                self._rtl_phase, self._rtl_loiter_since = "loiter", now
+            return Target(position=(hx, hy, alt), max_speed_xy=speed)
+        if self._rtl_phase == "loiter":
+            assert self._rtl_loiter_since is not None
+            if now - self._rtl_loiter_since >= self.params["RTL_LOIT_TIME"] / 1000.0:
                 self._rtl_phase = "land"
-            return Target(position=(hx, hy, alt), max_speed_xy=self._wpnav_speed())
-        return self._land_target(s, (hx, hy, 0.0))
+            return Target(position=(hx, hy, alt))
+        return self.land_target(s, (hx, hy, hz))
 
-    def _land_target(self, s: RigidState, point: Vec3) -> Target:
+    def land_target(self, s: RigidState, point: Vec3) -> Target:
+        """Descend over `point` at LAND_SPEED (WPNAV_SPEED_DN above LAND_ALT_LOW)."""
         self.landed = LandedState.LANDING
         speed = self.params["LAND_SPEED"] / 100.0
-        if s.z > 10.0:
+        if s.z - self.home_enu[2] > self.params["LAND_ALT_LOW"] / 100.0:
             speed = max(speed, self.params["WPNAV_SPEED_DN"] / 100.0)
         return Target(position=(point[0], point[1], s.z), velocity=(0.0, 0.0, -speed))
+
+    def stopping_point(self, s: RigidState) -> Vec3:
+        """Where braking at `decel_mps2` from the present velocity ends [m; ENU]."""
+        speed = math.hypot(s.vx, s.vy)
+        k = speed / (2.0 * self.decel_mps2)
+        return (s.x + s.vx * k, s.y + s.vy * k, s.z)
+
+    # --- internals ---------------------------------------------------------------
+
+    def _enter(self, new: Mode) -> None:
+        self.mode = new
+        self._hold = self.stopping_point(self.state) if self.flying else self.state.position
+        self._guided = None
+        self.speed_xy = None
+        self.yaw_target = None
+        self._rtl_phase = "climb"
+        if self.landed in (LandedState.TAKEOFF, LandedState.LANDING):
+            self.landed = LandedState.IN_AIR if self.flying else LandedState.ON_GROUND
+        if new is Mode.AUTO and self.auto is not None:
+            self.auto.start(self)
+
+    def _auto_can_start(self) -> bool:
+        if self.auto is None:
+            self.say(Severity.WARNING, "Mode change to AUTO failed: no mission")
+            return False
+        reason = self.auto.refusal(self)
+        if reason is not None:
+            self.say(Severity.WARNING, reason)
+            return False
+        return True
+
+    def _refuse(self, text: str) -> Result:
+        self.say(Severity.WARNING, text)
+        return Result.FAILED
+
+    def _disarm(self, text: str) -> None:
+        self.armed = False
+        self._guided = None
+        self.say(Severity.INFO, text)
+
+    def _auto_disarm(self, now: float) -> None:
+        delay = self.params["DISARM_DELAY"]
+        if self.mode is Mode.AUTO and self.auto is not None and self.auto.wants_takeoff(self):
+            return
+        if delay > 0 and now - self._ground_since > delay:
+            self._disarm("Disarming motors (landed)")
 
     def _update_landed(self, s: RigidState, now: float) -> None:
         if self.landed is LandedState.ON_GROUND or self.landed is LandedState.TAKEOFF:
@@ -237,22 +384,23 @@ class Copter:
         self._still_since = None
         self.landed = LandedState.ON_GROUND
         self._guided = None
-        logger.info("landed")
-        if self.armed and self.mode in (Mode.LAND, Mode.RTL):
-            self.armed = False
-            logger.info("disarmed after landing")
+        self._ground_since = now
+        self.say(Severity.INFO, "Landed")
+        if self.armed and self.mode in (Mode.LAND, Mode.RTL, Mode.AUTO):
+            self._disarm("Disarming motors (landed)")
 
-    def _check_battery(self, s: RigidState) -> None:
-        action = int(self.params["BATT_FS_LOW_ACT"])
-        low = self.battery.remaining_mah < self.params["BATT_LOW_MAH"]
-        if self._battery_fs or not low or not self.armed or action == 0 or not self.flying:
+    def _check_crash(self, s: RigidState, now: float) -> None:
+        tilt = math.acos(max(-1.0, min(1.0, s.rot[8])))
+        if not self.armed or self.landed is LandedState.ON_GROUND or tilt < CRASH_TILT_RAD:
+            self._tilted_since = None
             return
-        self._battery_fs = True
-        mode = Mode.RTL if action == 2 else Mode.LAND
-        logger.warning("battery low (%.0f mAh left): %s", self.battery.remaining_mah, mode.name)
-        self.mode, self._rtl_phase, self._guided = mode, "climb", None
-        self._hold = s.position
-        self.landed = LandedState.IN_AIR
-
-    def _wpnav_speed(self) -> float:
-        return self.params["WPNAV_SPEED"] / 100.0
+        if self._tilted_since is None:
+            self._tilted_since = now
+        if now - self._tilted_since >= CRASH_S:
+            self._tilted_since = None
+            self.crashed = True
+            self.crashes += 1
+            self.landed = LandedState.ON_GROUND
+            self.texts.append((Severity.EMERGENCY, "Crash: Disarming"))
+            logger.warning("crash detected (tilt %.0f deg): disarming", math.degrees(tilt))
+            self._disarm("Disarming motors")

@@ -134,6 +134,11 @@ def yaw_rate_ned_to_enu(rate: float) -> float:
     return -rate
 
 
+def yaw_rate_enu_to_ned(rate: float) -> float:
+    """Heading rate [rad/s] counter-clockwise (ENU) to clockwise (NED)."""
+    return -rate
+
+
 def heading_to_local_ned(fwd: float, right: float, down: float, yaw_ned: float) -> Vec3:
     """Vector in the vehicle's heading frame (MAV_FRAME_BODY_NED) to local NED."""
     c, s = math.cos(yaw_ned), math.sin(yaw_ned)

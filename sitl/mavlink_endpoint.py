@@ -157,6 +157,16 @@ class MavlinkEndpoint:
             except OSError as exc:
                 logger.debug("sysid %d: send to %s failed: %s", self.sysid, peer, exc)
 
+    def send_to(self, msg: Message, addr: Address) -> None:
+        """Encode `msg` and send it to `addr` only (an answer to that peer)."""
+        buf = msg.pack(self.mav)
+        self.mav.seq = (self.mav.seq + 1) % 256
+        try:
+            self.sock.sendto(buf, addr)
+            self.stats.sent += 1
+        except OSError as exc:
+            logger.debug("sysid %d: send to %s failed: %s", self.sysid, addr, exc)
+
     def close(self) -> None:
         """Close the socket."""
         self.sock.close()

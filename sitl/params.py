@@ -1,19 +1,34 @@
-"""A small ArduCopter-style parameter table (names, units and defaults as ArduCopter's)."""
+"""A vehicle's parameter table: ArduCopter's names and defaults, saved per system id.
+
+Values a ground station sets survive a restart: every change rewrites one
+small text file per vehicle (``<data_dir>/sysid-<N>.parm``, MAVProxy's
+``NAME VALUE`` format, non-default values only), read back when the vehicle
+with that system id starts again.
+"""
 
 from __future__ import annotations
 
 import logging
 import math
+import os
 from dataclasses import dataclass
+from pathlib import Path
 
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+from sitl.params_default import default_specs
 from sitl.vehicle_models import VehicleModel
 
 logger = logging.getLogger(__name__)
 
-PARAM_TYPE_INT32 = 6
-"""MAV_PARAM_TYPE_INT32."""
-PARAM_TYPE_REAL32 = 9
-"""MAV_PARAM_TYPE_REAL32."""
+PARAM_TYPE_INT32 = mavlink2.MAV_PARAM_TYPE_INT32
+PARAM_TYPE_REAL32 = mavlink2.MAV_PARAM_TYPE_REAL32
+INT_TYPES = frozenset({
+    mavlink2.MAV_PARAM_TYPE_INT8, mavlink2.MAV_PARAM_TYPE_INT16, mavlink2.MAV_PARAM_TYPE_INT32,
+    mavlink2.MAV_PARAM_TYPE_UINT8, mavlink2.MAV_PARAM_TYPE_UINT16, mavlink2.MAV_PARAM_TYPE_UINT32,
+})  # fmt: skip
+READ_ONLY = frozenset({"SYSID_THISMAV", "FORMAT_VERSION", "STAT_BOOTCNT"})
+"""The fleet assigns system ids; the others are the firmware's own counters."""
 
 
 @dataclass
@@ -26,33 +41,39 @@ class Param:
     low: float = -math.inf
     high: float = math.inf
     read_only: bool = False
+    default: float = 0.0
+
+
+def param_file(data_dir: Path, sysid: int) -> Path:
+    """Where vehicle `sysid` keeps its parameters."""
+    return data_dir / f"sysid-{sysid}.parm"
 
 
 class ParamTable:
     """Ordered parameters of one vehicle, looked up by name or index.
 
-    Defaults follow ArduCopter's units (cm, cm/s, s); a few are derived
-    from the airframe so a fresh vehicle flies its whole envelope.
+    Args:
+        sysid: The vehicle's system id.
+        model: Its airframe (speeds and battery defaults come from it).
+        data_dir: Where set values are kept; None keeps them in memory only.
     """
 
-    def __init__(self, sysid: int, model: VehicleModel) -> None:
-        cap = model.battery.capacity_mah
-        speed_cms = round(model.limits.max_speed_xy_mps * 100.0)
-        items = [
-            Param("SYSID_THISMAV", sysid, PARAM_TYPE_INT32, 1, 255, read_only=True),
-            Param("WPNAV_SPEED", speed_cms, low=20, high=speed_cms),
-            Param("WPNAV_SPEED_UP", round(model.limits.max_climb_mps * 100), low=10, high=1000),
-            Param("WPNAV_SPEED_DN", round(model.limits.max_descent_mps * 100), low=10, high=500),
-            Param("RTL_ALT", 1500, PARAM_TYPE_INT32, 200, 300000),
-            Param("LAND_SPEED", 100, PARAM_TYPE_INT32, 30, 200),
-            Param("GUID_TIMEOUT", 3.0, low=0.1, high=5.0),
-            Param("DISARM_DELAY", 0, PARAM_TYPE_INT32, 0, 127),
-            Param("BATT_CAPACITY", cap, PARAM_TYPE_INT32, read_only=True),
-            Param("BATT_LOW_MAH", round(0.15 * cap), PARAM_TYPE_INT32, 0, cap),
-            Param("BATT_FS_LOW_ACT", 2, PARAM_TYPE_INT32, 0, 2),
+    def __init__(self, sysid: int, model: VehicleModel, data_dir: Path | None = None) -> None:
+        self._items = [
+            Param(name, float(value), ptype, low, high, name in READ_ONLY, float(value))
+            for name, value, ptype, low, high in default_specs(sysid, model)
         ]
-        self._items = items
-        self._by_name = {p.name: p for p in items}
+        self._by_name = {p.name: p for p in self._items}
+        self._index = {p.name: i for i, p in enumerate(self._items)}
+        self.sysid = sysid
+        self.path: Path | None = None
+        if data_dir is not None:
+            self.attach(data_dir)
+
+    def attach(self, data_dir: Path) -> None:
+        """Load this vehicle's saved values from `data_dir` and save changes there from now on."""
+        self.path = param_file(data_dir, self.sysid)
+        self._load(self.path)
 
     def __len__(self) -> int:
         return len(self._items)
@@ -69,10 +90,10 @@ class ParamTable:
         if index >= 0:
             return (index, self._items[index]) if index < len(self._items) else None
         param = self._by_name.get(name)
-        return None if param is None else (self._items.index(param), param)
+        return None if param is None else (self._index[name], param)
 
-    def set(self, name: str, value: float) -> Param | None:
-        """Set `name` to `value` (clipped to its range, integers rounded).
+    def set(self, name: str, value: float, persist: bool = True) -> Param | None:
+        """Set `name` to `value` (clipped to its range, integers rounded) and save it.
 
         Returns:
             The parameter after the change, or None if it is unknown. A
@@ -85,5 +106,41 @@ class ParamTable:
             logger.debug("parameter %s not changed (read-only or bad value %r)", name, value)
             return param
         value = min(max(value, param.low), param.high)
-        param.value = float(round(value)) if param.param_type == PARAM_TYPE_INT32 else value
+        new = float(round(value)) if param.param_type in INT_TYPES else value
+        if new != param.value:
+            param.value = new
+            if persist and self.path is not None:
+                self._save(self.path)
         return param
+
+    def _load(self, path: Path) -> None:
+        try:
+            text = path.read_text()
+        except FileNotFoundError:
+            return
+        except OSError as exc:
+            logger.warning("cannot read parameters from %s: %s", path, exc)
+            return
+        for number, line in enumerate(text.splitlines(), start=1):
+            fields = line.split("#", 1)[0].replace(",", " ").split()
+            if not fields:
+                continue
+            try:
+                name, value = fields[0], float(fields[1])
+            except (IndexError, ValueError):
+                logger.warning("%s:%d: expected NAME VALUE, got %r", path, number, line)
+                continue
+            if self.set(name, value, persist=False) is None:
+                logger.warning("%s:%d: unknown parameter %s ignored", path, number, name)
+        logger.info("parameters of %s loaded from %s", path.stem, path)
+
+    def _save(self, path: Path) -> None:
+        changed = [p for p in self._items if p.value != p.default and not p.read_only]
+        lines = [f"{p.name} {p.value:.7g}" for p in changed]
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_suffix(".tmp")
+            tmp.write_text("".join(f"{line}\n" for line in lines))
+            os.replace(tmp, path)
+        except OSError as exc:
+            logger.warning("cannot save parameters to %s: %s", path, exc)

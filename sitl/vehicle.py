@@ -7,6 +7,7 @@ from collections.abc import Sequence
 from sitl.autopilot import Autopilot, Target, Vec3
 from sitl.battery import Battery
 from sitl.copter import Copter
+from sitl.failsafe import Failsafes
 from sitl.params import ParamTable
 from sitl.physics import RigidState, World
 from sitl.vehicle_models import VehicleModel
@@ -34,7 +35,9 @@ class SimVehicle:
         self.index = world.add_vehicle(model, spawn_enu)
         self.params = ParamTable(sysid, model)
         self.battery = Battery(model.battery)
-        self.copter = Copter(self.params, self.battery, spawn_enu)
+        self.copter = Copter(self.params, self.battery, spawn_enu, model.limits.decel_xy_mps2)
+        self.copter.state = self.state
+        self.copter.failsafe = Failsafes()
         self.autopilot = Autopilot(model, control_dt)
         self._hover_w2 = 4.0 * model.hover_rpm**2
         self._engaged = False

@@ -1,58 +1,56 @@
-"""Glue between one vehicle and its endpoint: the inbound message table and streams."""
+"""Glue between one vehicle and its endpoint: the inbound message table and streams.
+
+Answers go to the peer that asked (COMMAND_ACK, PARAM_VALUE of a list or
+read, mission transfers, FTP NAKs); what every ground station should know
+(telemetry, STATUSTEXT, a changed parameter) goes to every peer.
+"""
 
 from __future__ import annotations
 
 import logging
-import math
+import time
 from collections.abc import Callable
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from sitl.autopilot import Target
+from sitl import setpoints
+from sitl.auto import AutoMission
 from sitl.commands import Command, CommandHandler
-from sitl.copter import Result
-from sitl.frames import (
-    Home,
-    enu_to_ned,
-    geodetic_to_ned,
-    heading_to_local_ned,
-    ned_to_enu,
-    yaw_enu_to_ned,
-    yaw_ned_to_enu,
-    yaw_rate_ned_to_enu,
-)
+from sitl.copter import Mode, Result
+from sitl.frames import Home, enu_to_geodetic
+from sitl.ftp import nak_payload
 from sitl.mavlink_endpoint import Address, MavlinkEndpoint, Message
+from sitl.mission import MissionItem, MissionStore
+from sitl.mission_protocol import MissionProtocol
 from sitl.params import Param, ParamTable
+from sitl.statustext import StatusText
 from sitl.telemetry import Telemetry
 from sitl.vehicle import SimVehicle
 
 logger = logging.getLogger(__name__)
 
-_POS_IGNORE = 0b111
-_VEL_IGNORE = 0b111 << 3
-_YAW_IGNORE = mavlink2.POSITION_TARGET_TYPEMASK_YAW_IGNORE
-_YAW_RATE_IGNORE = mavlink2.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
-_LOCAL_FRAMES = {
-    mavlink2.MAV_FRAME_LOCAL_NED,
-    mavlink2.MAV_FRAME_LOCAL_OFFSET_NED,
-    mavlink2.MAV_FRAME_BODY_NED,
-    mavlink2.MAV_FRAME_BODY_OFFSET_NED,
-}
-_GLOBAL_FRAMES = {
-    mavlink2.MAV_FRAME_GLOBAL_INT: False,
-    mavlink2.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT: True,
-    mavlink2.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT: True,
-}
+M = mavlink2
 _DATA_STREAMS: dict[int, tuple[int, ...]] = {
-    mavlink2.MAV_DATA_STREAM_EXTENDED_STATUS: (
-        mavlink2.MAVLINK_MSG_ID_SYS_STATUS, mavlink2.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
+    M.MAV_DATA_STREAM_EXTENDED_STATUS: (
+        M.MAVLINK_MSG_ID_SYS_STATUS, M.MAVLINK_MSG_ID_GPS_RAW_INT,
+        M.MAVLINK_MSG_ID_MISSION_CURRENT, M.MAVLINK_MSG_ID_POSITION_TARGET_GLOBAL_INT,
+        M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED,
     ),
-    mavlink2.MAV_DATA_STREAM_POSITION: (
-        mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED, mavlink2.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
+    M.MAV_DATA_STREAM_POSITION: (
+        M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
     ),
-    mavlink2.MAV_DATA_STREAM_EXTRA1: (mavlink2.MAVLINK_MSG_ID_ATTITUDE,),
-    mavlink2.MAV_DATA_STREAM_EXTRA2: (mavlink2.MAVLINK_MSG_ID_VFR_HUD,),
+    M.MAV_DATA_STREAM_EXTRA1: (M.MAVLINK_MSG_ID_ATTITUDE,),
+    M.MAV_DATA_STREAM_EXTRA2: (M.MAVLINK_MSG_ID_VFR_HUD,),
+    M.MAV_DATA_STREAM_EXTRA3: (
+        M.MAVLINK_MSG_ID_SYSTEM_TIME, M.MAVLINK_MSG_ID_BATTERY_STATUS,
+        M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
+    ),
 }  # fmt: skip
+"""ArduCopter's stream groups (SRn_ parameters) for REQUEST_DATA_STREAM."""
+PARAM_RATE_HZ = 2000.0
+"""PARAM_VALUEs per wall second of a list download, so no client's socket overflows."""
+PARAM_BURST = 50
+"""Most PARAM_VALUEs sent at once."""
 
 
 class VehicleLink:
@@ -73,8 +71,18 @@ class VehicleLink:
         self.home = home
         self.now = now
         self.telemetry = Telemetry(vehicle, home, endpoint.mav)
-        self.commands = CommandHandler(vehicle, self.telemetry, now)
+        self.commands = CommandHandler(vehicle, self.telemetry, home, now)
+        self.statustext = StatusText(endpoint.mav)
         self.params: ParamTable = vehicle.params
+        self.missions = MissionStore()
+        self.auto = AutoMission(self.missions, home)
+        vehicle.copter.auto = self.auto
+        self.mission_protocol = MissionProtocol(
+            self.missions, endpoint.mav, endpoint.send_to, self._home_item, self._mission_changed
+        )
+        self._param_queue: list[tuple[Address, int]] = []
+        self._param_sent_at = 0.0
+        endpoint.handlers.update(self.mission_protocol.handlers)
         endpoint.handlers.update({
             "COMMAND_LONG": self._on_command_long,
             "COMMAND_INT": self._on_command_int,
@@ -85,90 +93,79 @@ class VehicleLink:
             "PARAM_REQUEST_LIST": self._on_param_request_list,
             "PARAM_REQUEST_READ": self._on_param_request_read,
             "PARAM_SET": self._on_param_set,
-            "MISSION_REQUEST_LIST": self._on_mission_request_list,
+            "MISSION_ITEM_INT": self._on_mission_item_int,
+            "MISSION_SET_CURRENT": self._on_mission_set_current,
+            "FILE_TRANSFER_PROTOCOL": self._on_ftp,
+            "HEARTBEAT": self._on_heartbeat,
         })  # fmt: skip
 
     def service(self, now: float) -> None:
-        """Send every telemetry message that is due at sim time `now` [s]."""
+        """Send queued STATUSTEXTs and every telemetry message due at sim time `now` [s]."""
+        if self.vehicle.copter.texts:
+            self.service_texts()
+        self.mission_protocol.service()
+        if self._param_queue:
+            self._service_params()
+        if self.auto.reached:
+            reached, self.auto.reached = self.auto.reached, []
+            for seq in reached:
+                self.endpoint.send(self.endpoint.mav.mission_item_reached_encode(seq))
         for msg in self.telemetry.due(now):
             self.endpoint.send(msg)
 
-    def _ack(self, command: int, result: Result, msg: Message) -> None:
+    def _ack(self, command: int, result: Result, msg: Message, addr: Address) -> None:
         ack = self.endpoint.mav.command_ack_encode(
             command, int(result), 0, 0, msg.get_srcSystem(), msg.get_srcComponent()
         )
-        self.endpoint.send(ack)
+        self.endpoint.send_to(ack, addr)
         replies, self.commands.replies = self.commands.replies, []
         for reply in replies:
-            self.endpoint.send(reply)
+            self.endpoint.send_to(reply, addr)
+        self.service_texts()
 
-    def _on_command_long(self, msg: Message, _addr: Address) -> None:
+    def service_texts(self) -> None:
+        """Send STATUSTEXTs queued by a command right away, after its ACK."""
+        texts = self.vehicle.copter.texts
+        self.vehicle.copter.texts = []
+        for severity, text in texts:
+            for m in self.statustext.encode(int(severity), text):
+                self.endpoint.send(m)
+
+    def _on_command_long(self, msg: Message, addr: Address) -> None:
         params = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6,
                   msg.param7)  # fmt: skip
-        self._ack(msg.command, self.commands.execute(Command(msg.command, params)), msg)
+        self._ack(msg.command, self.commands.execute(Command(msg.command, params)), msg, addr)
 
-    def _on_command_int(self, msg: Message, _addr: Address) -> None:
+    def _on_command_int(self, msg: Message, addr: Address) -> None:
         params = (msg.param1, msg.param2, msg.param3, msg.param4, float(msg.x), float(msg.y),
                   msg.z)  # fmt: skip
-        self._ack(msg.command, self.commands.execute(Command(msg.command, params)), msg)
+        cmd = Command(msg.command, params, msg.frame)
+        self._ack(msg.command, self.commands.execute(cmd), msg, addr)
 
-    def _on_set_mode(self, msg: Message, _addr: Address) -> None:
-        if msg.base_mode & mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
-            result = self.vehicle.copter.set_mode(msg.custom_mode, self.vehicle.state)
+    def _on_set_mode(self, msg: Message, addr: Address) -> None:
+        if msg.base_mode & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            result = self.vehicle.copter.set_mode(msg.custom_mode, "SET_MODE")
         else:
-            result = Result.UNSUPPORTED
-        self._ack(mavlink2.MAVLINK_MSG_ID_SET_MODE, result, msg)
+            result = Result.DENIED
+        self._ack(M.MAVLINK_MSG_ID_SET_MODE, result, msg, addr)
 
     def _on_target_local(self, msg: Message, _addr: Address) -> None:
-        frame = msg.coordinate_frame
-        if frame not in _LOCAL_FRAMES:
-            logger.debug("sysid %d: set-point frame %d not supported", self.vehicle.sysid, frame)
-            return
-        s = self.vehicle.state
-        here = enu_to_ned(s.x, s.y, s.z)
-        yaw = yaw_enu_to_ned(s.yaw)
-        pos, vel = (msg.x, msg.y, msg.z), (msg.vx, msg.vy, msg.vz)
-        if frame in (mavlink2.MAV_FRAME_BODY_NED, mavlink2.MAV_FRAME_BODY_OFFSET_NED):
-            pos, vel = heading_to_local_ned(*pos, yaw), heading_to_local_ned(*vel, yaw)
-        if frame != mavlink2.MAV_FRAME_LOCAL_NED:
-            pos = (pos[0] + here[0], pos[1] + here[1], pos[2] + here[2])
-        self._follow(msg, pos, vel, here)
+        self._follow(setpoints.local_target(msg, self.vehicle.state))
 
     def _on_target_global(self, msg: Message, _addr: Address) -> None:
-        relative = _GLOBAL_FRAMES.get(msg.coordinate_frame)
-        if relative is None:
-            return
-        alt = msg.alt + (self.home.alt_m if relative else 0.0)
-        pos = geodetic_to_ned(msg.lat_int * 1e-7, msg.lon_int * 1e-7, alt, self.home)
-        s = self.vehicle.state
-        self._follow(msg, pos, (msg.vx, msg.vy, msg.vz), enu_to_ned(s.x, s.y, s.z))
+        home_z = self.vehicle.copter.home_enu[2]
+        self._follow(setpoints.global_target(msg, self.vehicle.state, self.home, home_z))
 
-    def _follow(
-        self, msg: Message, pos: tuple[float, float, float], vel: tuple[float, float, float],
-        here: tuple[float, float, float],
-    ) -> None:  # fmt: skip
-        mask = msg.type_mask
-        position = velocity = None
-        if mask & _POS_IGNORE != _POS_IGNORE:
-            p = [here[i] if mask & (1 << i) else pos[i] for i in range(3)]
-            position = ned_to_enu(p[0], p[1], p[2])
-        if mask & _VEL_IGNORE != _VEL_IGNORE:
-            v = [0.0 if mask & (8 << i) else vel[i] for i in range(3)]
-            velocity = ned_to_enu(v[0], v[1], v[2])
-        if position is None and velocity is None:
+    def _follow(self, target: setpoints.Target | None) -> None:
+        if target is None:
             return
-        if not all(math.isfinite(c) for c in (position or ()) + (velocity or ())):
-            return
-        yaw = None if mask & _YAW_IGNORE else yaw_ned_to_enu(msg.yaw)
-        rate = None if mask & _YAW_RATE_IGNORE else yaw_rate_ned_to_enu(msg.yaw_rate)
-        target = Target(position=position, velocity=velocity, yaw=yaw, yaw_rate=rate)
         if not self.vehicle.copter.set_guided_target(target):
             logger.debug("sysid %d: set-point ignored (not flying in GUIDED)", self.vehicle.sysid)
 
     def _on_request_data_stream(self, msg: Message, _addr: Address) -> None:
         ids = (
             tuple(i for group in _DATA_STREAMS.values() for i in group)
-            if msg.req_stream_id == mavlink2.MAV_DATA_STREAM_ALL
+            if msg.req_stream_id == M.MAV_DATA_STREAM_ALL
             else _DATA_STREAMS.get(msg.req_stream_id, ())
         )
         on = msg.start_stop and msg.req_message_rate > 0
@@ -181,14 +178,31 @@ class VehicleLink:
             param.name.encode(), param.value, param.param_type, len(self.params), index
         )
 
-    def _on_param_request_list(self, _msg: Message, _addr: Address) -> None:
-        for index, param in enumerate(self.params.items()):
-            self.endpoint.send(self._param_value(index, param))
+    def _on_param_request_list(self, _msg: Message, addr: Address) -> None:
+        self._param_queue = [(addr, i) for i in range(len(self.params))] + [
+            entry for entry in self._param_queue if entry[0] != addr
+        ]
+        self._param_sent_at = time.monotonic()
+        self._send_params(PARAM_BURST)
 
-    def _on_param_request_read(self, msg: Message, _addr: Address) -> None:
+    def _send_params(self, budget: int) -> None:
+        """Send up to `budget` queued PARAM_VALUEs of a list download."""
+        queue, items = self._param_queue, self.params.items()
+        for addr, index in queue[:budget]:
+            self.endpoint.send_to(self._param_value(index, items[index]), addr)
+        del queue[:budget]
+
+    def _service_params(self) -> None:
+        now = time.monotonic()
+        budget = min(int((now - self._param_sent_at) * PARAM_RATE_HZ), PARAM_BURST)
+        if budget > 0:
+            self._param_sent_at = now
+            self._send_params(budget)
+
+    def _on_param_request_read(self, msg: Message, addr: Address) -> None:
         found = self.params.lookup(_param_id(msg.param_id), msg.param_index)
         if found is not None:
-            self.endpoint.send(self._param_value(*found))
+            self.endpoint.send_to(self._param_value(*found), addr)
 
     def _on_param_set(self, msg: Message, _addr: Address) -> None:
         name = _param_id(msg.param_id)
@@ -198,11 +212,68 @@ class VehicleLink:
         if found is not None:
             self.endpoint.send(self._param_value(*found))
 
-    def _on_mission_request_list(self, msg: Message, _addr: Address) -> None:
-        count = self.endpoint.mav.mission_count_encode(
-            msg.get_srcSystem(), msg.get_srcComponent(), 0, msg.mission_type
+    def _on_mission_item_int(self, msg: Message, addr: Address) -> None:
+        if msg.current not in (2, 3):
+            self.mission_protocol.on_item(msg, addr)
+            return
+        result = self._guided_item(msg)
+        ack = self.endpoint.mav.mission_ack_encode(
+            msg.get_srcSystem(), msg.get_srcComponent(), result, msg.mission_type
         )
-        self.endpoint.send(count)
+        self.endpoint.send_to(ack, addr)
+        self.service_texts()
+
+    def _on_mission_set_current(self, msg: Message, addr: Address) -> None:
+        if self.auto.set_current(msg.seq):
+            self.endpoint.send(self.telemetry.mission_current())
+        else:
+            ack = self.endpoint.mav.mission_ack_encode(
+                msg.get_srcSystem(), msg.get_srcComponent(), M.MAV_MISSION_INVALID_SEQUENCE,
+                M.MAV_MISSION_TYPE_MISSION,
+            )  # fmt: skip
+            self.endpoint.send_to(ack, addr)
+
+    def _home_item(self) -> MissionItem:
+        x, y, z = self.vehicle.copter.home_enu
+        lat, lon, alt = enu_to_geodetic(x, y, z, self.home)
+        return MissionItem(0, M.MAV_FRAME_GLOBAL, M.MAV_CMD_NAV_WAYPOINT, 0, 1, 0.0, 0.0, 0.0,
+                           0.0, round(lat * 1e7), round(lon * 1e7), alt)  # fmt: skip
+
+    def _mission_changed(self, mission_type: int) -> None:
+        logger.debug("sysid %d: mission list %d changed", self.vehicle.sysid, mission_type)
+
+    def _guided_item(self, msg: Message) -> int:
+        """current = 2: fly there in GUIDED; current = 3: change altitude only (ArduPilot)."""
+        copter = self.vehicle.copter
+        params = (msg.param1, msg.param2, msg.param3, msg.param4, float(msg.x), float(msg.y),
+                  msg.z)  # fmt: skip
+        point = self.commands.location(Command(msg.command, params, msg.frame), False)
+        if point is None:
+            return M.MAV_MISSION_INVALID
+        if msg.current == 3:
+            s = self.vehicle.state
+            target = copter.guided_target
+            base = target.position if target is not None and target.position else s.position
+            point = (base[0], base[1], point[2])
+        if copter.mode is not Mode.GUIDED or not copter.goto(point):
+            return M.MAV_MISSION_ERROR
+        return M.MAV_MISSION_ACCEPTED
+
+    def _on_heartbeat(self, msg: Message, _addr: Address) -> None:
+        fs = self.vehicle.copter.failsafe
+        if fs is not None:
+            fs.heartbeat(msg.get_srcSystem(), self.params["SYSID_MYGCS"], self.now())
+
+    def _on_ftp(self, msg: Message, addr: Address) -> None:
+        if msg.target_system not in (0, self.vehicle.sysid):
+            return
+        payload = nak_payload(msg.payload)
+        if payload is None:
+            return
+        reply = self.endpoint.mav.file_transfer_protocol_encode(
+            0, msg.get_srcSystem(), msg.get_srcComponent(), payload
+        )
+        self.endpoint.send_to(reply, addr)
 
 
 def _param_id(raw: str | bytes) -> str:

@@ -23,6 +23,8 @@ class MavlinkPeer:
         self.mav = mavlink2.MAVLink(None, srcSystem=sysid, srcComponent=compid)
         self.mav.robust_parsing = True
         self.latest: dict[tuple[int, str], MAVLink_message] = {}
+        self.statustexts: list[tuple[int, str]] = []
+        """Every STATUSTEXT received: (sysid, text)."""
 
     def send(self, msg: MAVLink_message, addr: Address) -> None:
         self.sock.sendto(msg.pack(self.mav), addr)
@@ -39,6 +41,8 @@ class MavlinkPeer:
         msgs = [m for m in (self.mav.parse_buffer(data) or []) if m.get_type() != "BAD_DATA"]
         for m in msgs:
             self.latest[(m.get_srcSystem(), m.get_type())] = m
+            if m.get_type() == "STATUSTEXT":
+                self.statustexts.append((m.get_srcSystem(), m.text))
         return msgs
 
     def wait_for(
@@ -68,6 +72,30 @@ class MavlinkPeer:
             "COMMAND_ACK", sysid, lambda m: m.command == command, timeout_s=timeout_s
         )
         return int(ack.result)
+
+    def command_int(
+        self, addr: Address, sysid: int, command: int, frame: int, params: tuple[float, ...],
+        x: int = 0, y: int = 0, z: float = 0.0, timeout_s: float = 5.0,
+    ) -> int:  # fmt: skip
+        """Send COMMAND_INT and return the MAV_RESULT of its COMMAND_ACK."""
+        p = list(params) + [0.0] * (4 - len(params))
+        msg = self.mav.command_int_encode(sysid, 1, frame, command, 0, 0, *p, x, y, z)
+        self.send(msg, addr)
+        ack = self.wait_for(
+            "COMMAND_ACK", sysid, lambda m: m.command == command, timeout_s=timeout_s
+        )
+        return int(ack.result)
+
+    def wait_text(self, sysid: int, part: str, timeout_s: float = 5.0) -> str:
+        """A STATUSTEXT from `sysid` containing `part`, received before or within the wait."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            for source, text in self.statustexts:
+                if source == sysid and part in text:
+                    return text
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"no STATUSTEXT with {part!r} from {sysid} in {timeout_s} s")
+            self.recv_one()
 
     def close(self) -> None:
         self.sock.close()

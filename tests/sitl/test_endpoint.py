@@ -10,9 +10,16 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 from tests.sitl.conftest import RunningFleet
 
 GUIDED, LAND = 4, 9
-ACCEPTED, DENIED, UNSUPPORTED = (
+ACCEPTED, DENIED, UNSUPPORTED, FAILED = (
     mavlink2.MAV_RESULT_ACCEPTED, mavlink2.MAV_RESULT_DENIED, mavlink2.MAV_RESULT_UNSUPPORTED,
+    mavlink2.MAV_RESULT_FAILED,
 )  # fmt: skip
+STANDBY = mavlink2.MAV_STATE_STANDBY
+
+
+def booted(r: RunningFleet, sysid: int) -> None:
+    """Wait until `sysid` has finished initialising (heartbeat STANDBY)."""
+    r.peer.wait_for("HEARTBEAT", sysid, lambda m: m.system_status == STANDBY)
 
 
 def set_guided(r: RunningFleet, sysid: int) -> int:
@@ -24,8 +31,10 @@ def set_guided(r: RunningFleet, sysid: int) -> int:
 
 def test_heartbeats_from_both_vehicles(running: RunningFleet) -> None:
     peer = running.peer
+    first = peer.wait_for("HEARTBEAT", 1)
+    assert first.system_status == mavlink2.MAV_STATE_BOOT  # sent at sim time 0
     for sysid in (1, 2):
-        hb = peer.wait_for("HEARTBEAT", sysid)
+        hb = peer.wait_for("HEARTBEAT", sysid, lambda m: m.system_status != mavlink2.MAV_STATE_BOOT)
         assert hb.get_srcComponent() == 1
         assert hb.type == mavlink2.MAV_TYPE_QUADROTOR
         assert hb.autopilot == mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA
@@ -43,15 +52,18 @@ def test_heartbeats_from_both_vehicles(running: RunningFleet) -> None:
 def test_guided_flight_over_udp(running: RunningFleet) -> None:
     peer, addr = running.peer, running.addr(1)
     cmd = mavlink2
-    assert peer.command(addr, 1, cmd.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 5.0) == DENIED
+    booted(running, 1)
+    assert peer.command(addr, 1, cmd.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 5.0) == FAILED
     assert set_guided(running, 1) == ACCEPTED
-    assert peer.command(addr, 1, cmd.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 5.0) == DENIED
+    assert peer.command(addr, 1, cmd.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 5.0) == FAILED
     assert peer.command(addr, 1, cmd.MAV_CMD_COMPONENT_ARM_DISARM, 1) == ACCEPTED
     hb = peer.wait_for("HEARTBEAT", 1, lambda m: m.base_mode & cmd.MAV_MODE_FLAG_SAFETY_ARMED)
     assert hb.custom_mode == GUIDED and hb.base_mode & cmd.MAV_MODE_FLAG_GUIDED_ENABLED
-    assert hb.system_status == cmd.MAV_STATE_ACTIVE
+    assert hb.system_status == STANDBY  # ArduCopter: STANDBY until it leaves the ground
     assert peer.command(addr, 1, cmd.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 5.0) == ACCEPTED
     peer.wait_for("LOCAL_POSITION_NED", 1, lambda m: m.z < -4.7, timeout_s=10.0)
+    hb = peer.wait_for("HEARTBEAT", 1)
+    assert hb.system_status == cmd.MAV_STATE_ACTIVE
 
     mask = 0b0000_1101_1111_1000  # position only, yaw rate ignored
     goal = (8.0, -6.0, -7.0)
@@ -74,7 +86,7 @@ def test_guided_flight_over_udp(running: RunningFleet) -> None:
     peer.wait_for(
         "HEARTBEAT", 1,
         lambda m: not m.base_mode & cmd.MAV_MODE_FLAG_SAFETY_ARMED and m.custom_mode == LAND,
-        timeout_s=20.0,
+        timeout_s=30.0,
     )  # fmt: skip
     lp = peer.wait_for("LOCAL_POSITION_NED", 1)
     assert math.dist((lp.x, lp.y), goal[:2]) < 0.5 and abs(lp.z) < 0.1
