@@ -22,9 +22,9 @@ from __future__ import annotations
 import inspect
 import logging
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import Any, Protocol
 
 from missions.allocators.budget import check_limits
 from missions.metrics import score
@@ -82,19 +82,29 @@ def allocator_names() -> list[str]:
 
 def allocate(
     mission: Mission, method: str, *, seed: int = 0, time_limit_s: float | None = None,
-    iterations: int | None = None,
+    iterations: int | None = None, options: Mapping[str, Any] | None = None,
 ) -> Plan:
-    """Run allocator ``method`` on ``mission`` and return the scheduled, scored plan."""
+    """Run allocator ``method`` on ``mission`` and return the scheduled, scored plan.
+
+    ``options`` are keyword arguments only some methods take (``reference``'s
+    ``hint``); one the method does not take is an error.
+    """
     _load_builtin()
     if method not in _REGISTRY:
         raise KeyError(f"unknown allocator {method!r}; known: {', '.join(_REGISTRY)}")
     check_limits(time_limit_s, iterations)
-    extra: dict[str, int] = {}
+    extra: dict[str, Any] = {}
     if iterations is not None:
         if method not in ITERATIVE:
             raise ValueError(f"allocator {method!r} takes no iteration budget; those that do: "
                              f"{', '.join(sorted(ITERATIVE))}")
         extra["iterations"] = iterations
+    accepted = inspect.signature(_REGISTRY[method]).parameters
+    unknown = [k for k in options or {} if k not in accepted or k in (
+        "mission", "seed", "time_limit_s", "iterations")]
+    if unknown:
+        raise ValueError(f"allocator {method!r} takes no option {', '.join(unknown)}")
+    extra.update(options or {})
     missing = [v.id for v in mission.vehicles if v.position is None]
     if missing:
         raise ValueError(f"vehicles {missing} have no start position to plan from")

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 import time
+from typing import Any
 
 DEFAULT_LIMIT_S = 5.0
 """Budget [s] when the caller gives none."""
@@ -106,3 +107,24 @@ class Deadline:
         """Count the iterations a sub-budget used against this one."""
         if self.iterations is not None:
             self.checks = min(self.iterations, self.checks + other.checks)
+
+
+LNS_LIMIT_S = 3600
+"""OR-tools' limit on each neighbourhood's completion search under an iteration budget [s]."""
+
+
+def routing_limits(params: Any, deadline: Deadline) -> None:
+    """Set OR-tools routing search parameters' own limits from ``deadline``.
+
+    The time left, and under an iteration budget the number of solutions the
+    search may find (one per iteration; OR-tools' local search is
+    single-threaded and deterministic, so the same model gives the same
+    routes on any machine). The iterations handed over are counted as used.
+    """
+    if math.isfinite(deadline.limit_s):
+        params.time_limit.FromMilliseconds(max(10, int(1000 * deadline.left())))
+    left = deadline.iterations_left()
+    if left is not None:
+        params.solution_limit = max(1, left)
+        params.lns_time_limit.FromSeconds(LNS_LIMIT_S)  # its default 0.1 s is wall-clock
+        deadline.checks = deadline.iterations or 0

@@ -19,7 +19,7 @@ from __future__ import annotations
 from ortools.constraint_solver import pywrapcp, routing_enums_pb2
 
 from missions.allocators import register
-from missions.allocators.budget import Deadline
+from missions.allocators.budget import Deadline, routing_limits
 from missions.allocators.tour_split import giant_tour, split
 from missions.evaluate import Problem, Routes
 from missions.model import Mission, Target
@@ -66,7 +66,7 @@ def route(problem: Problem, deadline: Deadline, makespan: bool, initial: Routes 
     params.first_solution_strategy = routing_enums_pb2.FirstSolutionStrategy.PATH_CHEAPEST_ARC
     params.local_search_metaheuristic = (
         routing_enums_pb2.LocalSearchMetaheuristic.GUIDED_LOCAL_SEARCH)
-    params.time_limit.FromMilliseconds(max(10, int(1000 * deadline.left())))
+    routing_limits(params, deadline)
     if initial is not None:
         model.CloseModelWithParameters(params)
         start = model.ReadAssignmentFromRoutes(initial, True)
@@ -100,28 +100,36 @@ def _read(manager: pywrapcp.RoutingIndexManager, model: pywrapcp.RoutingModel,
     return [j for j in out if j < n]
 
 
-def _plan(mission: Mission, seed: int, time_limit_s: float | None, makespan: bool) -> Assignment:
-    deadline = Deadline(time_limit_s, default_s=5.0)
+def _plan(mission: Mission, time_limit_s: float | None, makespan: bool,
+          iterations: int | None) -> Assignment:
+    deadline = Deadline(time_limit_s, default_s=5.0, iterations=iterations)
     problem = Problem(mission)
     _refuse_chains(problem)
     initial = None
     if problem.n >= SPLIT_FROM:
-        initial = split(problem, giant_tour(problem, Deadline(0.3 * deadline.limit_s)), makespan)
+        tour = deadline.share(0.3)
+        initial = split(problem, giant_tour(problem, tour), makespan)
+        deadline.consume(tour)
     return problem.to_assignment(route(problem, deadline, makespan, initial))
 
 
 @register("mtsp")
-def mtsp(mission: Mission, *, seed: int = 0, time_limit_s: float | None = None) -> Assignment:
-    """Min total distance routes (see the module docstring)."""
-    return _plan(mission, seed, time_limit_s, makespan=False)
+def mtsp(mission: Mission, *, seed: int = 0, time_limit_s: float | None = None,
+         iterations: int | None = None) -> Assignment:
+    """Min total distance routes (see the module docstring).
+
+    OR-tools' search is deterministic: an iteration is one solution it finds.
+    """
+    return _plan(mission, time_limit_s, False, iterations)
 
 
 @register("mtsp_makespan")
 def mtsp_makespan(
-    mission: Mission, *, seed: int = 0, time_limit_s: float | None = None
+    mission: Mission, *, seed: int = 0, time_limit_s: float | None = None,
+    iterations: int | None = None,
 ) -> Assignment:
     """Min longest-route routes (see the module docstring)."""
-    return _plan(mission, seed, time_limit_s, makespan=True)
+    return _plan(mission, time_limit_s, True, iterations)
 
 
 def insert_waypoints(

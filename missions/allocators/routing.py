@@ -55,7 +55,7 @@ from ortools.constraint_solver import pywrapcp, routing_enums_pb2
 from ortools.util import optional_boolean_pb2
 
 from missions.allocators import Allocation, register
-from missions.allocators.budget import Deadline
+from missions.allocators.budget import Deadline, routing_limits
 from missions.allocators.mtsp import _read
 from missions.evaluate import Problem, Routes
 from missions.model import Mission
@@ -148,7 +148,7 @@ def solve(
         return hint, {"model": "not built in time, game plan returned"}
     initial = model.ReadAssignmentFromRoutes(hint, True)
     status: dict[str, float | int | str | bool] = {"hinted": initial is not None}
-    params.time_limit.FromMilliseconds(max(10, int(1000 * deadline.left())))
+    routing_limits(params, deadline)
     if initial is not None:
         solution = model.SolveFromAssignmentWithParameters(initial, params)
     else:
@@ -231,7 +231,8 @@ def _build(p: Problem, deadline: Deadline) -> tuple[
     ops = params.local_search_operators
     for name in EXTRA_OPERATORS:
         setattr(ops, name, optional_boolean_pb2.BOOL_TRUE)
-    params.time_limit.FromMilliseconds(max(10, int(1000 * deadline.left())))
+    if math.isfinite(deadline.limit_s):  # set again before the solve, to what is left then
+        params.time_limit.FromMilliseconds(max(10, int(1000 * deadline.left())))
     check()
     model.CloseModelWithParameters(params)
     return model, manager, params
@@ -266,9 +267,14 @@ def repair(problem: Problem, routes: Routes) -> int:
 
 
 @register("routing")
-def routing(mission: Mission, *, seed: int = 0, time_limit_s: float | None = None) -> Allocation:
-    """OR-Tools routing with cross-vehicle precedence (see the module docstring)."""
-    deadline = Deadline(time_limit_s, default_s=5.0)  # compiling counts against it
+def routing(mission: Mission, *, seed: int = 0, time_limit_s: float | None = None,
+            iterations: int | None = None) -> Allocation:
+    """OR-Tools routing with cross-vehicle precedence (see the module docstring).
+
+    Under an iteration budget a tenth goes to the hint's best responses and the
+    rest are solutions of OR-tools' search (its ``solution_limit``).
+    """
+    deadline = Deadline(time_limit_s, default_s=5.0, iterations=iterations)
     problem = Problem(mission)
     routes, info = solve(problem, deadline)
     info["repaired"] = repair(problem, routes)

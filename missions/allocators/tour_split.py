@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from ortools.constraint_solver import pywrapcp, routing_enums_pb2
 
-from missions.allocators.budget import Deadline
+from missions.allocators.budget import Deadline, routing_limits
 from missions.evaluate import Problem, Routes
 
 SCALE = 100
@@ -38,7 +38,7 @@ def giant_tour(problem: Problem, deadline: Deadline) -> list[int]:
     params.first_solution_strategy = routing_enums_pb2.FirstSolutionStrategy.PATH_CHEAPEST_ARC
     params.local_search_metaheuristic = (
         routing_enums_pb2.LocalSearchMetaheuristic.GUIDED_LOCAL_SEARCH)
-    params.time_limit.FromMilliseconds(max(10, int(1000 * deadline.left())))
+    routing_limits(params, deadline)
     solution = model.SolveWithParameters(params)
     if solution is None:
         return nearest_neighbour_tour(problem)

@@ -11,7 +11,7 @@ from missions import cli_commands
 from missions.allocators import ITERATIVE, allocate, allocator_names
 from missions.allocators.budget import Deadline
 from missions.model import Mission, Target, Task, Vehicle
-from missions.scenarios import paper_scenario, save_mission
+from missions.scenarios import paper_scenario, save_mission, waypoint_pool
 from missions.undone import REASONS
 
 
@@ -68,6 +68,35 @@ def test_iteration_budget_gives_the_same_plan_twice(method: str) -> None:
     second = allocate(mission, method, seed=5, iterations=60)
     assert first.assignment() == second.assignment()
     assert first.metrics["constraints_ok"]
+
+
+@pytest.mark.parametrize(("method", "iterations"), [("reference", 30), ("routing", 80)])
+def test_solver_iteration_budget_gives_the_same_plan_three_times(method: str,
+                                                                  iterations: int) -> None:
+    mission = paper_scenario("small", 1)
+    plans = [allocate(mission, method, seed=3, iterations=iterations) for _ in range(3)]
+    assert all(p.assignment() == plans[0].assignment() for p in plans)
+    assert all(p.metrics["constraints_ok"] for p in plans)
+
+
+@pytest.mark.parametrize("method", ["mtsp", "mtsp_makespan"])
+def test_mtsp_iteration_budget_gives_the_same_routes_three_times(method: str) -> None:
+    pool = waypoint_pool(30, 4, 1)
+    plans = [allocate(pool, method, iterations=60) for _ in range(3)]
+    assert all(p.assignment() == plans[0].assignment() for p in plans)
+    assert plans[0].metrics["completion_rate"] == 1.0
+
+
+def test_reference_hint_is_chosen_and_reported() -> None:
+    mission = paper_scenario("small", 0)
+    for hint in ("none", "hungarian", "auto"):
+        plan = allocate(mission, "reference", iterations=20, options={"hint": hint})
+        assert plan.info["hint"] == (hint if hint != "auto" else "game")
+        assert plan.metrics["constraints_ok"]
+    with pytest.raises(ValueError, match="unknown reference hint"):
+        allocate(mission, "reference", iterations=5, options={"hint": "oracle"})
+    with pytest.raises(ValueError, match="takes no option hint"):
+        allocate(mission, "lns", iterations=5, options={"hint": "none"})
 
 
 def test_iteration_budget_is_counted() -> None:
