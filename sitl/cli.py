@@ -8,6 +8,7 @@ import math
 import signal
 import sys
 import threading
+from pathlib import Path
 from types import FrameType
 
 from sitl.fleet import DEFAULT_HOME, DEFAULT_OUTPUTS, Fleet, FleetConfig, FleetError
@@ -19,6 +20,8 @@ from sitl.vehicle_models import MODELS
 logger = logging.getLogger("sitl")
 
 EXIT_USAGE = 2
+DEFAULT_DATA_DIR = Path("data") / "sitl"
+"""Relative to the working directory, beside the server's default data directory."""
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 """Each stops the fleet cleanly, whatever disposition was inherited (SIG_IGN included)."""
 
@@ -135,6 +138,13 @@ def build_parser(prog: str = "python -m sitl") -> argparse.ArgumentParser:
         default=PhysicsVariant.PYB_DRAG.value,
         help="aerodynamic effects modelled",
     )
+    ap.add_argument(
+        "--data-dir",
+        type=Path,
+        default=DEFAULT_DATA_DIR,
+        help="where each vehicle keeps the parameters set on it (sysid-N.parm); '' keeps "
+        "them in memory only",
+    )
     ap.add_argument("--gui", action="store_true", help="open the PyBullet GUI")
     ap.add_argument(
         "--processes",
@@ -221,6 +231,9 @@ def main(argv: list[str] | None = None, prog: str = "python -m sitl") -> int:
             print(f"sitl: error: {exc}", file=sys.stderr)
             return EXIT_USAGE
         fleets.append(fleet)
+        if str(args.data_dir) not in ("", "."):
+            for vehicle in fleet.vehicles:
+                vehicle.params.attach(args.data_dir)
         try:
             if not stopping.is_set():
                 fleet.run(args.duration)
