@@ -128,6 +128,11 @@ class AutoMission:
         if self._phase == "takeoff":
             self._reach(copter)
 
+    def touched_down(self, copter: Copter) -> None:
+        """The copter landed in AUTO: a land or RTL item is done."""
+        if self._phase in ("land", "rtl"):
+            self._reach(copter)
+
     def target(self, copter: Copter, s: RigidState, now: float) -> Target | None:
         """This step's target in AUTO; None keeps the motors idle on the ground."""
         if self._version != self.store.version:
@@ -151,9 +156,6 @@ class AutoMission:
         if phase in ("go", "hold"):
             return self._waypoint(copter, s, now)
         if phase == "land":
-            if copter.landed is LandedState.ON_GROUND:
-                self._reach(copter)
-                return None
             return copter.land_target(s, self._dest or s.position)
         if phase == "rtl":
             return copter.rtl_target(s, now)

@@ -386,6 +386,8 @@ class Copter:
         self._guided = None
         self._ground_since = now
         self.say(Severity.INFO, "Landed")
+        if self.mode is Mode.AUTO and self.auto is not None:
+            self.auto.touched_down(self)
         if self.armed and self.mode in (Mode.LAND, Mode.RTL, Mode.AUTO):
             self._disarm("Disarming motors (landed)")
 
