@@ -290,8 +290,9 @@ def serve_fleet(
 
     world = World(400.0)
     try:
-        spawns = [spawn_point(sysid, spacing_m) for sysid in range(sysid_start,
-                                                                   sysid_start + vehicles)]
+        spawns = [
+            spawn_point(sysid, spacing_m) for sysid in range(sysid_start, sysid_start + vehicles)
+        ]
         server = ArduPilotJsonServer(world, model, spawns, host, base_port)
         try:
             logger.info(

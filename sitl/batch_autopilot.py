@@ -31,6 +31,8 @@ from sitl.vehicle_models import GRAVITY_MPS2, VehicleModel
 STATE_ROWS = 18
 """Rows of a state matrix: x y z, vx vy vz, p q r, then the 9 rotation entries (row-major)."""
 _ZERO3 = (0.0, 0.0, 0.0)
+_TINY = 1e-300
+"""Guards divisions whose result the cascade then discards (as the scalar code's branches)."""
 
 
 def state_matrix(states: Sequence[RigidState]) -> np.ndarray:
@@ -152,14 +154,12 @@ class BatchAutopilot:
         moving = dist > 1e-9
         speed = _sqrt_controller(dist, g.pos_p_xy, lim.decel_xy_mps2)
         v = np.empty_like(e)
-        v[0:2] = speed * e[0:2] / np.where(moving, dist, 1.0)
+        v[0:2] = speed * e[0:2] / np.maximum(dist, _TINY)
         v[0:2] *= moving * t.has_position
         v[2] = _sqrt_controller(e[2], g.pos_p_z, 0.5 * lim.max_accel_z_mps2) * t.has_position
         v += t.velocity
         cap = np.minimum(lim.max_speed_xy_mps, t.max_speed_xy)
-        speed_xy = np.hypot(v[0], v[1])
-        over = speed_xy > cap
-        v[0:2] *= np.where(over, cap / np.where(over, speed_xy, 1.0), 1.0)
+        v[0:2] *= np.minimum(cap / np.maximum(np.hypot(v[0], v[1]), _TINY), 1.0)
         v[2] = np.minimum(np.maximum(v[2], -lim.max_descent_mps), lim.max_climb_mps)
         return v
 
@@ -169,9 +169,9 @@ class BatchAutopilot:
         speed = np.sqrt((v * v).sum(axis=0))
         k_drag = (m.drag_lin + m.drag_quad * speed) * (1.0 / m.mass_kg)
         a = self._vel_p * e + self.integ + k_drag * v + self._accel_feed_forward(v)
-        a_xy = np.hypot(a[0], a[1])
-        sat_xy = a_xy > self._a_max_xy
-        a[0:2] *= np.where(sat_xy, self._a_max_xy / np.where(sat_xy, a_xy, 1.0), 1.0)
+        k_xy = self._a_max_xy / np.maximum(np.hypot(a[0], a[1]), _TINY)
+        sat_xy = k_xy < 1.0
+        a[0:2] *= np.minimum(k_xy, 1.0)
         sat_z = np.abs(a[2]) > lim.max_accel_z_mps2
         a[2] = _clamp(a[2], lim.max_accel_z_mps2)
         stepped = _clamp(self.integ + self._vel_i_dt * e * self.dt, g.vel_i_max)
@@ -196,10 +196,8 @@ class BatchAutopilot:
         m, g, lim = self.model, self.model.gains, self.model.limits
         f = m.mass_kg * acc
         f[2] = np.maximum(m.mass_kg * (GRAVITY_MPS2 + acc[2]), 0.1 * m.weight_n)
-        f_xy = np.hypot(f[0], f[1])
-        f_xy_max = f[2] * self._tan_tilt
-        over = f_xy > f_xy_max
-        f[0:2] = np.where(over, f[0:2] * f_xy_max / np.where(over, f_xy, 1.0), f[0:2])
+        f_xy = np.maximum(np.hypot(f[0], f[1]), _TINY)
+        f[0:2] *= np.minimum(f[2] * self._tan_tilt / f_xy, 1.0)
         b3 = f / np.sqrt((f * f).sum(axis=0))
         cx, cy = np.cos(yaw_sp), np.sin(yaw_sp)
         b2 = np.empty_like(b3)

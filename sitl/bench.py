@@ -54,8 +54,6 @@ class BenchConfig:
     blocks: int = 7
     block_s: float = 2.0
     """Sim seconds per measured block."""
-    bare_steps: int = 120
-    """Bare physics steps per block."""
     warmup_s: float = 12.0
     """Sim seconds before measuring (take-off and the first guided point)."""
     process_window_s: float = 20.0
@@ -66,8 +64,8 @@ class BenchConfig:
     @classmethod
     def short(cls) -> BenchConfig:
         """A few seconds in all, for tests."""
-        return cls(sizes=[1, 3], process_vehicles=4, blocks=2, block_s=0.5, bare_steps=24,
-                   warmup_s=6.0, process_window_s=2.0)  # fmt: skip
+        return cls(sizes=[1, 3], process_vehicles=4, blocks=2, block_s=0.5, warmup_s=6.0,
+                   process_window_s=2.0)  # fmt: skip
 
 
 class GroundStation:
@@ -94,15 +92,27 @@ class GroundStation:
                                              mavlink2.MAV_AUTOPILOT_INVALID, 0, 0, 0))  # fmt: skip
         self._send(sysid, m.set_mode_encode(sysid, mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
                                             mavlink2.COPTER_MODE_GUIDED))  # fmt: skip
-        self._send(sysid, m.command_long_encode(
-            sysid, 1, mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0))
-        self._send(sysid, m.command_long_encode(
-            sysid, 1, mavlink2.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 0, TAKEOFF_ALT_M))
+        self._send(
+            sysid,
+            m.command_long_encode(
+                sysid, 1, mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0
+            ),
+        )
+        self._send(
+            sysid,
+            m.command_long_encode(
+                sysid, 1, mavlink2.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 0, TAKEOFF_ALT_M
+            ),
+        )
 
     def heartbeat(self, sysid: int) -> None:
         """The ground station's heartbeat (keeps a GCS failsafe quiet)."""
-        self._send(sysid, self.mav.heartbeat_encode(
-            mavlink2.MAV_TYPE_GCS, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0, 0))
+        self._send(
+            sysid,
+            self.mav.heartbeat_encode(
+                mavlink2.MAV_TYPE_GCS, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0, 0
+            ),
+        )
 
     def fly_to_random_point(self, sysid: int, spacing_m: float) -> None:
         """A guided point within 2 m of the vehicle's spawn point, 4..6 m up."""
@@ -116,7 +126,7 @@ class GroundStation:
 
     def drain(self, keep: Callable[[bytes], bool] = lambda _d: False) -> list[bytes]:
         """Read every waiting datagram; return those `keep` accepts."""
-        out = []
+        out: list[bytes] = []
         while True:
             try:
                 data = self.sock.recv(65535)
@@ -136,15 +146,18 @@ class SizeResult:
     vehicles: int
     flying: int
     rtf: float
-    """Sim seconds per wall second of the main loop (step + inbound)."""
+    """Sim seconds per CPU second of the main loop (step + inbound): the real-time factor
+    on a core of its own."""
+    wall_rtf: float
+    """Sim seconds per wall second of the main loop, as the machine's load allowed."""
     steps_per_s: float
-    """Physics steps per wall second, flying with telemetry."""
+    """Physics steps per CPU second, flying with telemetry."""
     bare_steps_per_s: float
-    """Physics steps per wall second of `World.step` alone, same world."""
+    """Physics steps per CPU second of `World.step` alone, same world, as many steps."""
     ratio: float
     """steps_per_s / bare_steps_per_s."""
     us_per_step: dict[str, float]
-    """Main-loop wall time per physics step by phase [us]."""
+    """Main-loop CPU time per physics step by phase [us]."""
     physics_per_control: int
     """Physics steps per control step."""
 
@@ -178,26 +191,28 @@ class _Flight:
         fleet_cfg = FleetConfig(vehicles=n, model=cfg.model, speedup=0.0, base_port=base,
                                 outputs=[("127.0.0.1", self.gcs.port)])  # fmt: skip
         self.fleet = Fleet(fleet_cfg)
+        self.fleet.phase_clock = time.thread_time
         self.spacing = fleet_cfg.spacing_m
         self._next_cmd = 0.0
         self._next_point = cfg.warmup_s / 2.0
 
-    def advance(self, sim_s: float) -> float:
-        """Fly `sim_s` [s]; the wall time of the main loop alone (the GCS not counted)."""
-        fleet, clock = self.fleet, time.perf_counter
+    def advance(self, sim_s: float) -> tuple[float, float]:
+        """Fly `sim_s` [s]; (CPU, wall) time of the main loop alone (the GCS not counted)."""
+        fleet, cpu, wall = self.fleet, time.thread_time, time.perf_counter
         end = fleet.clock.time_s + sim_s - 0.5 * fleet.clock.dt
-        busy = 0.0
+        busy = elapsed = 0.0
         while fleet.clock.time_s < end:
             self._command(fleet.clock.time_s)
-            t0 = clock()
+            w0, t0 = wall(), cpu()
             fleet.step()
-            t1 = clock()
+            t1 = cpu()
             fleet.poll(0.0)
-            t2 = clock()
+            t2 = cpu()
+            elapsed += wall() - w0
             fleet.times.inbound_s += t2 - t1
             busy += t2 - t0
         self.gcs.drain()
-        return busy
+        return busy, elapsed
 
     def _command(self, now: float) -> None:
         if now >= self._next_cmd:
@@ -216,15 +231,15 @@ class _Flight:
         return sum(1 for v in self.fleet.vehicles if v.copter.flying and v.state.z > 2.0)
 
     def bare(self, steps: int) -> float:
-        """Wall time of `steps` bare physics steps of this world, then put it back [s]."""
+        """CPU time of `steps` bare physics steps of this world, then put it back [s]."""
         world = self.fleet.world
         snap = world.snapshot()
-        t0 = time.perf_counter()
+        t0 = time.thread_time()
         for _ in range(steps):
             world.step()
-        wall = time.perf_counter() - t0
+        cpu = time.thread_time() - t0
         world.restore(snap)
-        return wall
+        return cpu
 
     def close(self) -> None:
         self.fleet.close()
@@ -239,23 +254,29 @@ def run_size(n: int, cfg: BenchConfig) -> SizeResult:
     flight = _Flight(n, cfg)
     try:
         flight.advance(cfg.warmup_s)
-        rtf, rate, bare, costs = [], [], [], {k: [] for k in _PHASES}
+        rtf: list[float] = []
+        wall_rtf: list[float] = []
+        rate: list[float] = []
+        bare: list[float] = []
+        costs: dict[str, list[float]] = {k: [] for k in _PHASES}
         ratio = flight.fleet.ratio
         for _ in range(cfg.blocks):
             t = flight.fleet.times
             before = {k: getattr(t, f"{k}_s") for k in _PHASES}
             steps0 = t.physics_steps
-            busy = flight.advance(cfg.block_s)
+            busy, elapsed = flight.advance(cfg.block_s)
             steps = t.physics_steps - steps0
             rtf.append(cfg.block_s / busy)
+            wall_rtf.append(cfg.block_s / elapsed)
             rate.append(steps / busy)
             for k in _PHASES:
                 costs[k].append((getattr(t, f"{k}_s") - before[k]) / steps * 1e6)
-            bare.append(cfg.bare_steps / flight.bare(cfg.bare_steps))
+            bare.append(steps / flight.bare(steps))
         med = statistics.median
         return SizeResult(
-            vehicles=n, flying=flight.flying(), rtf=med(rtf), steps_per_s=med(rate),
-            bare_steps_per_s=med(bare), ratio=med(r / b for r, b in zip(rate, bare)),
+            vehicles=n, flying=flight.flying(), rtf=med(rtf), wall_rtf=med(wall_rtf),
+            steps_per_s=med(rate),
+            bare_steps_per_s=med(bare), ratio=med(r / b for r, b in zip(rate, bare, strict=True)),
             us_per_step={k: med(v) for k, v in costs.items()}, physics_per_control=ratio,
         )  # fmt: skip
     finally:
@@ -274,7 +295,7 @@ def run_benchmark(
     from sitl.bench_processes import run_processes
 
     everything = os.sched_getaffinity(0)
-    meta = {"command": command, "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+    meta: dict[str, object] = {"command": command, "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
             "cpus": os.cpu_count(), "load_before": _load(), "pinned_cpu": cpu}  # fmt: skip
     sizes = []
     try:
@@ -292,7 +313,7 @@ def run_benchmark(
             procs.append(run_processes(cfg.process_vehicles, k, cfg))
             report(f"{cfg.process_vehicles} vehicles, --processes {k}: RTF {procs[-1].rtf:.2f}")
     meta["load_after"] = _load()
-    result = {"meta": meta, "config": asdict(cfg), "sizes": [asdict(r) for r in sizes],
+    result: dict[str, object] = {"meta": meta, "config": asdict(cfg), "sizes": [asdict(r) for r in sizes],
               "processes": [asdict(p) for p in procs]}  # fmt: skip
     if len(procs) == 2:
         result["processes_ratio"] = procs[1].rtf / procs[0].rtf
@@ -304,14 +325,15 @@ def run_benchmark(
     return result
 
 
-_HEADER = ("| vehicles | flying | RTF | steps/s flying | steps/s bare | flying/bare | state machine"
+_HEADER = ("| vehicles | flying | RTF (CPU) | RTF (wall) | steps/s flying | steps/s bare |"
+           " flying/bare | state machine"
            " | autopilot | physics | telemetry | inbound |\n"
-           "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")  # fmt: skip
+           "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")  # fmt: skip
 
 
 def _size_row(r: SizeResult) -> str:
     c = r.us_per_step
-    return (f"| {r.vehicles} | {r.flying} | {r.rtf:.2f} | {r.steps_per_s:.0f} | "
+    return (f"| {r.vehicles} | {r.flying} | {r.rtf:.2f} | {r.wall_rtf:.2f} | {r.steps_per_s:.0f} | "
             f"{r.bare_steps_per_s:.0f} | {100 * r.ratio:.0f}% | {c['state_machine']:.0f} | "
             f"{c['autopilot']:.0f} | {c['physics']:.0f} | {c['telemetry']:.0f} | "
             f"{c['inbound']:.0f} |")  # fmt: skip
@@ -328,7 +350,9 @@ def markdown(result: dict) -> str:
            else "") + ".", "",
         "Every vehicle armed, airborne and flying between guided points, default telemetry on; "
         "medians over blocks. Bare: `World.step` of the same world with the motors held "
-        "(snapshot, step, restore). Costs are main-loop wall time per physics step [us].", "",
+        "(snapshot, step, restore). Throughput, costs and RTF (CPU) are in CPU time of the "
+        "main loop, which other work on the machine does not inflate; RTF (wall) is what the "
+        "load allowed. Costs are per physics step [us].", "",
         _HEADER,
     ]  # fmt: skip
     lines += [_size_row(SizeResult(**r)) for r in result["sizes"]]

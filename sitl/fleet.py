@@ -5,6 +5,7 @@ from __future__ import annotations
 import logging
 import selectors
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -39,7 +40,7 @@ _NO_TARGET = Target(velocity=(0.0, 0.0, 0.0))
 
 @dataclass
 class PhaseTimes:
-    """Wall time spent in each phase of the main loop since start [s]."""
+    """Time spent in each phase of the main loop since start [s of `Fleet.phase_clock`]."""
 
     state_machine_s: float = 0.0
     """Mode logic of every vehicle (`Copter.update`) and the battery."""
@@ -128,7 +129,10 @@ class Fleet:
         self.vehicles: list[SimVehicle] = []
         self.links: list[VehicleLink] = []
         self.times = PhaseTimes()
-        """Where the main loop's wall time goes (read by the benchmark)."""
+        """Where the main loop's time goes (read by the benchmark)."""
+        self.phase_clock: Callable[[], float] = time.perf_counter
+        """Clock of `times` [s]; the benchmark uses CPU time, which a busy machine does not
+        inflate."""
         self._selector = selectors.DefaultSelector()
         self._stop = False
         model = MODELS[config.model]
@@ -169,7 +173,7 @@ class Fleet:
 
     def step(self) -> None:
         """One control step: state machines, the batched autopilot, then the physics steps."""
-        clock, times = time.perf_counter, self.times
+        clock, times = self.phase_clock, self.times
         t0 = clock()
         now = self.clock.time_s
         targets = [vehicle.plan(now) for vehicle in self.vehicles]
@@ -179,7 +183,7 @@ class Fleet:
         for vehicle, target, row in zip(self.vehicles, targets, rows, strict=True):
             if target is None:
                 idle = vehicle.idle_rpm
-                row = (idle, idle, idle, idle)
+                row = [idle, idle, idle, idle]
             vehicle.command(row)
         t3 = clock()
         for _ in range(self.ratio):
@@ -234,9 +238,9 @@ class Fleet:
         self.clock.achieved_speedup()
         while not self._stop and (end is None or self.clock.time_s < end):
             self.step()
-            t0 = time.perf_counter()
+            t0 = self.phase_clock()
             self.poll(0.0)
-            self.times.inbound_s += time.perf_counter() - t0
+            self.times.inbound_s += self.phase_clock() - t0
             wait = self.clock.wait_s()
             while wait > 0.0 and not self._stop:
                 self.poll(wait)

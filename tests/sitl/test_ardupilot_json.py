@@ -174,7 +174,8 @@ def test_instances_step_in_lockstep(world: World) -> None:
         got_a, got_b = a.replies(), b.replies()
         assert len(got_a) == len(got_b) == 1 and got_a[0]["timestamp"] == got_b[0]["timestamp"]
         a.send(servo_packet(2, [1000] * 4))
-        assert a.replies(expect=0) == [] and server.time_s == pytest.approx(1.0 / 400.0)  # waits for b
+        assert a.replies(expect=0) == []  # waits for b
+        assert server.time_s == pytest.approx(1.0 / 400.0)
         b.send(servo_packet(2, [1000] * 4))
         assert len(b.replies()) == 1 and len(a.replies()) == 1
         # each instance reports from its own spawn point

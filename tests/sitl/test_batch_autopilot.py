@@ -51,7 +51,8 @@ def test_batch_equals_per_vehicle_on_random_states(model: str) -> None:
             batch.reset(3, 0.5)
         states = [random_state(rng) for _ in range(n)]
         targets = [random_target(rng) for _ in range(n)]
-        expected = np.array([ap.update(s, t) for ap, s, t in zip(scalar, states, targets)]).T
+        rows = [ap.update(s, t) for ap, s, t in zip(scalar, states, targets, strict=True)]
+        expected = np.array(rows).T
         got = batch.update(state_matrix(states), TargetArrays.from_targets(targets))
         np.testing.assert_allclose(got, expected, rtol=1e-9, atol=1e-6)
         sp = np.array([ap.yaw_setpoint for ap in scalar])

@@ -46,5 +46,6 @@ def test_short_benchmark_reports_every_part(tmp_path: Path) -> None:
     assert all(p["flying"] == cfg.process_vehicles and p["rtf"] > 0 for p in saved["processes"])
     assert len(saved["processes"][1]["rtf_per_process"]) == 2
     md = (tmp_path / "sitl_bench.md").read_text()
-    assert "| vehicles | flying | RTF |" in md and "--processes 2 / --processes 1" in md
+    assert "| vehicles | flying | RTF (CPU) | RTF (wall) |" in md
+    assert "--processes 2 / --processes 1" in md
     assert len(saved["meta"]["load_before"]) == 3
