@@ -59,6 +59,8 @@ class BenchConfig:
     process_window_s: float = 20.0
     """Sim seconds timed in the process comparison."""
     model: str = "quad"
+    control_hz: float | None = None
+    """Autopilot rate [Hz]; None: the fleet's default."""
     seed: int = 8
 
     @classmethod
@@ -190,6 +192,8 @@ class _Flight:
         self.gcs = GroundStation(base, cfg.seed)
         fleet_cfg = FleetConfig(vehicles=n, model=cfg.model, speedup=0.0, base_port=base,
                                 outputs=[("127.0.0.1", self.gcs.port)])  # fmt: skip
+        if cfg.control_hz is not None:
+            fleet_cfg.control_hz = cfg.control_hz
         self.fleet = Fleet(fleet_cfg)
         self.fleet.phase_clock = time.thread_time
         self.spacing = fleet_cfg.spacing_m
@@ -348,7 +352,10 @@ def markdown(result: dict) -> str:
         f"{m['load_before']}, after {m['load_after']}"
         + (f", in-process part pinned to CPU {m['pinned_cpu']}" if m["pinned_cpu"] is not None
            else "") + ".", "",
-        "Every vehicle armed, airborne and flying between guided points, default telemetry on; "
+        f"Physics {FleetConfig().physics_hz:g} Hz, autopilot and state machine every "
+        f"{result['sizes'][0]['physics_per_control'] if result['sizes'] else '?'} physics "
+        "steps. Every vehicle armed, airborne and flying between guided points, default "
+        "telemetry on; "
         "medians over blocks. Bare: `World.step` of the same world with the motors held "
         "(snapshot, step, restore). Throughput, costs and RTF (CPU) are in CPU time of the "
         "main loop, which other work on the machine does not inflate; RTF (wall) is what the "

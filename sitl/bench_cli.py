@@ -32,6 +32,7 @@ def add_bench_subcommands(kinds: argparse._SubParsersAction) -> None:  # type: i
     p.add_argument("--blocks", type=_positive, help="measured blocks per size (default 7)")
     p.add_argument("--cpu", type=int, help="pin the in-process part to this CPU")
     p.add_argument("--model", choices=["quad", "nano"], default="quad", help="airframe")
+    p.add_argument("--control-hz", type=float, help="autopilot rate (default: the fleet's)")
     p.set_defaults(func=_bench_sitl)
 
 
@@ -39,7 +40,7 @@ def _bench_sitl(args: argparse.Namespace) -> int:
     from sitl.bench import BenchConfig, run_benchmark
 
     cfg = BenchConfig.short() if args.short else BenchConfig()
-    cfg.model = args.model
+    cfg.model, cfg.control_hz = args.model, args.control_hz
     if args.sizes:
         cfg.sizes = list(args.sizes)
     if args.process_vehicles is not None:

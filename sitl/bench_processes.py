@@ -100,6 +100,8 @@ def run_processes(n: int, processes: int, cfg: BenchConfig) -> ProcessResult:
     argv = [sys.executable, "-m", "sitl", "-n", str(n), "--processes", str(processes),
             "--speedup", "0", "--base-port", str(base), "--out", f"127.0.0.1:{gcs.port}",
             "--no-gcs", "--model", cfg.model, "--log-level", "WARNING"]  # fmt: skip
+    if cfg.control_hz is not None:
+        argv += ["--control-hz", str(cfg.control_hz)]
     log = tempfile.TemporaryFile(mode="w+")
     proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=log, stderr=log)
     watch = _Watch(gcs)
