@@ -299,8 +299,10 @@ def run_benchmark(
     from sitl.bench_processes import run_processes
 
     everything = os.sched_getaffinity(0)
-    meta: dict[str, object] = {"command": command, "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
-            "cpus": os.cpu_count(), "load_before": _load(), "pinned_cpu": cpu}  # fmt: skip
+    meta: dict[str, object] = {
+        "command": command, "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+        "cpus": os.cpu_count(), "load_before": _load(), "pinned_cpu": cpu,
+    }  # fmt: skip
     sizes = []
     try:
         if cpu is not None:
@@ -317,8 +319,10 @@ def run_benchmark(
             procs.append(run_processes(cfg.process_vehicles, k, cfg))
             report(f"{cfg.process_vehicles} vehicles, --processes {k}: RTF {procs[-1].rtf:.2f}")
     meta["load_after"] = _load()
-    result: dict[str, object] = {"meta": meta, "config": asdict(cfg), "sizes": [asdict(r) for r in sizes],
-              "processes": [asdict(p) for p in procs]}  # fmt: skip
+    result: dict[str, object] = {
+        "meta": meta, "config": asdict(cfg), "sizes": [asdict(r) for r in sizes],
+        "processes": [asdict(p) for p in procs],
+    }  # fmt: skip
     if len(procs) == 2:
         result["processes_ratio"] = procs[1].rtf / procs[0].rtf
     out_dir.mkdir(parents=True, exist_ok=True)
