@@ -19,8 +19,21 @@ COLUMNS = (("matching_degree", "matching", 3), ("total_distance_m", "range [m]",
            ("makespan_s", "makespan [s]", 1), ("total_time_s", "total time [s]", 1),
            ("completion_rate", "completion", 3), ("completion_rel", "compl./max", 3),
            ("short", "short of max", 2), ("wall_time_s", "wall [s]", 2),
+           ("call_s", "call [s]", 2), ("memory_mb", "memory [MB]", 0),
            ("gap_ref", "gap ref [%]", 2), ("gap_best", "gap best [%]", 2),
            ("gap_bound", "gap bound [%]", 2))
+"""Summary columns (key, header, digits); ``call_s`` and ``memory_mb`` only where measured."""
+GAP_NOTE = ("Gaps are lexicographic: a run is compared on `S = U + alpha + beta` only with a "
+            "plan (or bound) that does as many tasks; runs that do fewer are counted *short*, "
+            "runs that do more *ahead* (an unproven reference can be beaten), outside the "
+            "mean.")
+
+
+def _gap_cell(stats: Mapping[str, float], key: str, digits: int) -> str:
+    notes = [f"{int(stats[f'{key}_{side}'])} {side}" for side in ("short", "ahead")
+             if stats.get(f"{key}_{side}", 0)]
+    cell = _cell(stats, key, digits)
+    return cell + (f" ({', '.join(notes)})" if notes else "")
 
 
 def _cell(stats: Mapping[str, float], key: str, digits: int) -> str:
@@ -36,14 +49,17 @@ def command_line(command: str) -> str:
 
 def summary_table(summary: Mapping[str, Mapping[str, Mapping[str, float]]]) -> str:
     """Markdown: one table per scale, one row per method (mean ± sd)."""
-    lines = []
+    lines = [GAP_NOTE, ""]
+    measured = {k for methods in summary.values() for s in methods.values() for k in s}
+    columns = [c for c in COLUMNS if c[0] not in ("call_s", "memory_mb") or c[0] in measured]
     for scale, methods in summary.items():
         runs = int(next(iter(methods.values()))["runs"])
         lines += [f"### {scale} ({runs} seeds)", "",
-                  "| method | " + " | ".join(c[1] for c in COLUMNS) + " | all constraints |",
-                  "|---" * (len(COLUMNS) + 2) + "|"]
+                  "| method | " + " | ".join(c[1] for c in columns) + " | all constraints |",
+                  "|---" * (len(columns) + 2) + "|"]
         for method, stats in methods.items():
-            cells = [_cell(stats, key, digits) for key, _, digits in COLUMNS]
+            cells = [(_gap_cell if key.startswith("gap_") else _cell)(stats, key, digits)
+                     for key, _, digits in columns]
             share = f"{100 * stats['constraints_ok_share']:.0f}%"
             lines.append(f"| {method} | " + " | ".join(cells) + f" | {share} |")
         lines.append("")
@@ -82,24 +98,27 @@ def long_budget_table(rows: list[dict[str, Any]]) -> str:
     if not rows:
         return ""
     lines = ["### longer budgets: gap to the best known plan per instance", "",
-             "Best known: the best plan of the instance over the reference and every run "
-             "at every budget; gaps on the score `U + alpha + beta`.", "",
+             "Best known: the best plan of the instance over the reference (unhinted) and "
+             "every run at every budget; gaps on the score `U + alpha + beta`, only for runs "
+             "that do as many tasks (the others are counted short of best).", "",
              "| scale | budget [s] | method | runs | gap best [%] | gap best max [%] "
-             "| runs within 1% | compl./max | wall [s] | all constraints |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             "| runs within 1% | short of best | compl./max | wall [s] | all constraints |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     keys = dict.fromkeys((r["scale"], r["budget_s"], r["method"]) for r in rows)
     for scale, budget, method in keys:
         group = [r for r in rows if (r["scale"], r["budget_s"], r["method"])
                  == (scale, budget, method)]
-        gaps = [float(r["gap_best"]) for r in group]
+        gaps = [float(r["gap_best"]) for r in group if "gap_best" in r]
         rel = [float(r["completion_rel"]) for r in group]
         walls = [float(r["wall_time_s"]) for r in group]
         sd = statistics.stdev(gaps) if len(gaps) > 1 else 0.0
         ok = statistics.fmean(float(r["constraints_ok"]) for r in group)
+        mean = f"{statistics.fmean(gaps):.2f} ± {sd:.2f}" if gaps else "-"
+        worst = f"{max(gaps):.2f}" if gaps else "-"
         lines.append(
-            f"| {scale} | {budget:g} | {method} | {len(group)} "
-            f"| {statistics.fmean(gaps):.2f} ± {sd:.2f} | {max(gaps):.2f} "
-            f"| {sum(g <= 1.0 for g in gaps)}/{len(group)} | {statistics.fmean(rel):.3f} "
+            f"| {scale} | {budget:g} | {method} | {len(group)} | {mean} | {worst} "
+            f"| {sum(g <= 1.0 for g in gaps)}/{len(group)} | {len(group) - len(gaps)} "
+            f"| {statistics.fmean(rel):.3f} "
             f"| {statistics.fmean(walls):.2f} | {100 * ok:.0f}% |")
     return "\n".join(lines) + "\n"
 

@@ -69,11 +69,14 @@ def bench_command_line(args: argparse.Namespace, argv: list[str] | None = None) 
         return f"{prog} {shlex.join(argv[1:])}"
     return bench_command(args.out, args.seeds, args.scales, args.methods, args.time_limit,
                          args.reference_time_limit, args.pool_seeds,
-                         long_budgets=bool(getattr(args, "long_budgets", False)))
+                         long_budgets=bool(getattr(args, "long_budgets", False)),
+                         reference_hint=getattr(args, "reference_hint", "none"),
+                         memory=bool(getattr(args, "memory", False)))
 
 
 def _bench(args: argparse.Namespace) -> int:
-    from missions.bench import run_allocation_benchmark, run_long_budgets
+    from missions.allocators import allocator_names
+    from missions.bench import check_hint, run_allocation_benchmark, run_long_budgets
 
     if getattr(args, "long_budgets", False):
         long = run_long_budgets(Path(args.out), seeds=args.seeds,
@@ -83,11 +86,17 @@ def _bench(args: argparse.Namespace) -> int:
         print(json.dumps({"runs": len(long["runs"]), "out": args.out}))
         return 0
 
+    try:
+        check_hint(args.reference_hint, args.methods or allocator_names())
+    except ValueError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
     result = run_allocation_benchmark(
         Path(args.out), seeds=args.seeds, scales=tuple(args.scales),
         methods=args.methods, time_limit_s=args.time_limit,
         reference_time_s=args.reference_time_limit, pool_seeds=args.pool_seeds,
-        progress=not args.no_progress, command=bench_command_line(args))
+        progress=not args.no_progress, command=bench_command_line(args),
+        reference_hint=args.reference_hint, memory=args.memory)
     print((Path(args.out) / "allocation.md").read_text())
     print(json.dumps({"runs": len(result["runs"]), "out": args.out}))
     return 0
@@ -127,7 +136,8 @@ def _convergence(args: argparse.Namespace) -> int:
 
 def add_bench_subcommands(kinds: argparse._SubParsersAction) -> None:
     """Register ``allocation`` and ``convergence`` under the program's ``bench`` group."""
-    p = kinds.add_parser("allocation", help="every allocator on the paper's scales")
+    p = kinds.add_parser("allocation", help="every allocator on the paper's scales "
+                                            "(and the scale study: 40x40, 80x80, 200x200)")
     p.add_argument("--out", default="benchmarks/allocation")
     p.add_argument("--seeds", type=int, default=10)
     p.add_argument("--scales", nargs="+", default=["small", "medium", "large"])
@@ -137,6 +147,11 @@ def add_bench_subcommands(kinds: argparse._SubParsersAction) -> None:
     p.add_argument("--reference-time-limit", type=float, default=None,
                    help="budget of the reference [s] (default per scale: 10, 20, 30)")
     p.add_argument("--pool-seeds", type=int, default=3, help="0 skips the waypoint pools")
+    p.add_argument("--reference-hint", default="none",
+                   help="what hints the reference: none, auto (game/lns) or a method the "
+                        "benchmark does not score")
+    p.add_argument("--memory", action="store_true",
+                   help="run each method in a fresh process; report peak memory and call time")
     p.add_argument("--long-budgets", action="store_true",
                    help="run only the longer-budgets section instead (routing and lns at "
                         "5 and 30 s on medium, 30 s on large; writes long_budgets.md/.json)")

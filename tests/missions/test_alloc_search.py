@@ -164,8 +164,10 @@ def test_long_budget_section_on_a_tiny_run(tmp_path: Path) -> None:
                               reference_time_s=2, progress=False)
     methods = {(r["method"], r["budget_s"]) for r in result["runs"]}
     assert methods == {("reference", 2), ("routing", 0.2), ("lns", 0.2)}
-    assert min(r["gap_best"] for r in result["runs"]) == pytest.approx(0.0)
-    assert all(r["gap_best"] >= -1e-9 for r in result["runs"])
+    gaps = [r["gap_best"] for r in result["runs"] if "gap_best" in r]
+    assert min(gaps) == pytest.approx(0.0)
+    assert all(g >= -1e-9 for g in gaps)
+    assert all(r.get("gap_best_vs") == "short" for r in result["runs"] if "gap_best" not in r)
     text = (tmp_path / "long_budgets.md").read_text()
     assert text.startswith(f"Produced by `{bench_command(tmp_path, 1, long_budgets=True)}`")
     assert "| small | 0.2 | routing | 1 |" in text

@@ -7,7 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from missions.bench import bench_command, run_allocation_benchmark
+from missions.bench import bench_command, run_allocation_benchmark, summarise
+from missions.bench_report import summary_table
 from missions.cli_commands import (
     bench_command_line,
     build_parser,
@@ -81,7 +82,9 @@ def test_benchmark_smoke(tmp_path: Path) -> None:
                                       progress=False, pool_seeds=0)
     small = result["summary"]["small"]
     assert small["reference"]["gap_ref"] == 0.0
-    assert small["hungarian"]["gap_best"] >= 0.0
+    hungarian = small["hungarian"]  # short of the best plan, or behind it on S
+    assert hungarian["gap_best_short"] == 1 if "gap_best" not in hungarian else (
+        hungarian["gap_best"] >= 0.0)
     assert (tmp_path / "allocation.md").read_text().count("| hungarian |") == 1
     first = (tmp_path / "allocation.md").read_text().splitlines()[0]
     assert first == (f"Produced by `swarmlink bench allocation --out {tmp_path} --seeds 1 "
@@ -105,3 +108,60 @@ def test_bench_command_line() -> None:
         "swarmlink bench allocation --out benchmarks/allocation --seeds 5 --long-budgets")
     assert bench_command("out", 2, ["small"], None, 0.5, None, 3) == (
         "swarmlink bench allocation --out out --seeds 2 --scales small --time-limit 0.5")
+
+
+def _row(method: str, done: int, utility: float, **info: object) -> dict[str, object]:
+    return {"method": method, "tasks_done": done, "utility": utility, "info": info}
+
+
+def test_gaps_put_completion_first() -> None:
+    from missions.bench import add_gaps
+
+    rows = [_row("reference", 9, 0.10, max_done=9, max_done_proven=False),
+            _row("many", 10, 0.05), _row("few_but_good", 8, 0.30), _row("same", 9, 0.08)]
+    add_gaps(rows)
+    by = {r["method"]: r for r in rows}
+    assert by["few_but_good"]["gap_best_vs"] == "short" and "gap_best" not in by["few_but_good"]
+    assert by["few_but_good"]["short"] == 2
+    assert by["many"]["gap_best"] == 0.0 and by["many"]["gap_ref_vs"] == "ahead"
+    assert by["same"]["gap_ref"] > 0 and by["same"]["gap_best_vs"] == "short"
+    assert not any("gap_bound" in r for r in rows)  # the maximum is not proven
+    proven = [_row("reference", 9, 0.10, max_done=9, max_done_proven=True, utility_bound=0.2),
+              _row("same", 9, 0.08), _row("few", 8, 0.3)]
+    add_gaps(proven)
+    assert proven[1]["gap_bound"] > proven[1]["gap_ref"] > 0
+    assert proven[2]["gap_bound_vs"] == "short"
+    summary = summarise([{**r, "scale": "s", "seed": 0, "wall_time_s": 0.0,
+                          "constraints_ok": True, **{k: 0.0 for k in (
+                              "matching_degree", "total_distance_m", "makespan_s",
+                              "total_time_s", "completion_rate")}} for r in rows])
+    assert summary["s"]["few_but_good"]["gap_best_short"] == 1
+    assert "(1 short)" in summary_table(summary)
+
+
+def test_benchmark_refuses_a_hint_from_a_scored_method(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match="also scores"):
+        run_allocation_benchmark(tmp_path, seeds=1, scales=("small",),
+                                 methods=["lns", "reference"], reference_hint="auto",
+                                 progress=False, pool_seeds=0)
+    assert build_parser().parse_args(
+        ["bench", "allocation", "--methods", "game", "reference", "--reference-hint",
+         "game"]).func is not None
+    args = build_parser().parse_args(["bench", "allocation", "--out", str(tmp_path),
+                                      "--methods", "game", "reference",
+                                      "--reference-hint", "game"])
+    assert args.func(args) == 2
+
+
+def test_benchmark_measures_memory_in_fresh_processes(tmp_path: Path) -> None:
+    result = run_allocation_benchmark(tmp_path, seeds=1, scales=("small",),
+                                      methods=["sequential", "reference"], memory=True,
+                                      reference_time_s=2, reference_hint="hungarian",
+                                      progress=False, pool_seeds=0)
+    for row in result["runs"]:
+        assert row["memory_mb"] >= 0 and row["peak_rss_mb"] > row["memory_mb"]
+        assert row["call_s"] >= row["wall_time_s"]
+    ref = next(r for r in result["runs"] if r["method"] == "reference")
+    assert ref["info"]["hint"] == "hungarian"
+    text = (tmp_path / "allocation.md").read_text()
+    assert "memory [MB]" in text and "--reference-hint hungarian --memory" in text
