@@ -218,3 +218,23 @@ def test_insert_waypoints_mid_mission() -> None:
     ids = sorted(t for ts in assignment.values() for t in ts)
     assert ids == sorted(s.id for s in extended.task_specs())
     assert "late1/0" in ids and "late2/0" in ids
+
+
+@pytest.mark.parametrize("method", ["ga", "pso", "pso_std", "mopso", "game", "lns", "routing",
+                                    "reference"])
+def test_search_puts_completion_before_utility(method: str) -> None:
+    """Doing B costs a 600 m detour for a poor match: U falls from 0.25 to 0.05, yet one more
+    task is done, so every search must take it."""
+    recon = Task(kind="recon", demand=1.0)
+    mission = Mission(
+        vehicles=[Vehicle(id=1, capabilities={"recon": 0.05}, cruise_speed_mps=2,
+                          max_range_m=700, position=(0, 0, 0)),
+                  Vehicle(id=2, capabilities={"recon": 1.0}, cruise_speed_mps=2,
+                          max_range_m=20, position=(0, 0, 0))],
+        targets=[Target(id="A", position=(5, 0, 0), tasks=[recon]),
+                 Target(id="B", position=(300, 0, 0), tasks=[recon])])
+    problem = Problem(mission)
+    one, two = problem.evaluate([[], [0]]), problem.evaluate([[1], [0]])
+    assert one is not None and two is not None and one.utility > two.utility + 0.1
+    plan = allocate(mission, method, seed=0, iterations=30)
+    assert plan.metrics["tasks_done"] == 2
