@@ -141,6 +141,7 @@ class Fleet:
         if config.vehicles >= BATCH_MIN_VEHICLES:
             self.autopilot = BatchAutopilot(model, config.vehicles, self.clock.dt)
         self._engaged = np.zeros(config.vehicles, dtype=bool)
+        self._packed: tuple[list[Target], TargetArrays] | None = None
         try:
             for sysid in config.sysids:
                 self._add(sysid)
@@ -216,9 +217,16 @@ class Fleet:
         if fresh.any():
             self.autopilot.reset(fresh)
         states = state_matrix([vehicle.state for vehicle in self.vehicles])
-        batch = TargetArrays.from_targets([_NO_TARGET if t is None else t for t in targets])
-        rpm: list[list[float]] = self.autopilot.update(states, batch).T.tolist()
+        rpm: list[list[float]] = self.autopilot.update(states, self._pack(targets)).T.tolist()
         return rpm
+
+    def _pack(self, targets: list[Target | None]) -> TargetArrays:
+        """The targets as arrays, repacked only when one changed (targets are immutable)."""
+        flown = [_NO_TARGET if t is None else t for t in targets]
+        last = self._packed
+        if last is None or any(a is not b for a, b in zip(flown, last[0], strict=True)):
+            self._packed = last = (flown, TargetArrays.from_targets(flown))
+        return last[1]
 
     @staticmethod
     def _scalar(vehicle: SimVehicle, target: Target, fresh: bool) -> list[float]:
