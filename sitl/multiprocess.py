@@ -115,8 +115,13 @@ class ProcessFleet:
             self._relays.append(relay)
 
     def _relay(self, stream: IO[str]) -> None:
+        """Copy a child's log to ours; keeps draining even if ours is gone (a full pipe
+        would block the child)."""
         for line in stream:
-            sys.stderr.write(line)
+            try:
+                sys.stderr.write(line)
+            except (OSError, ValueError):
+                pass
             if " vehicles up: " in line:
                 with self._lock:
                     self._up += 1
