@@ -26,6 +26,8 @@ def hungarian(mission: Mission, *, seed: int = 0, time_limit_s: float | None = N
     """Repeated global matching of free vehicles to available tasks."""
     states = initial_states(mission)
     specs = mission.task_specs()
+    typed = {s.vehicle.id: {t.index for t in specs if s.vehicle.level(t.task.needs) > 0}
+             for s in states}
     end_s: dict[int, float] = {}
     pending = list(range(len(specs)))
     now = 0.0
@@ -33,7 +35,7 @@ def hungarian(mission: Mission, *, seed: int = 0, time_limit_s: float | None = N
         free = [s for s in states if s.free_at_s <= now + 1e-9]
         available = [specs[i] for i in pending
                      if specs[i].predecessor is None or specs[i].predecessor in end_s]
-        matched = _match(mission, free, available, end_s)
+        matched = _match(free, available, typed)
         for state, spec in matched:
             ready = end_s[spec.predecessor] if spec.predecessor is not None else 0.0
             end_s[spec.index] = state.take(mission, spec, ready)
@@ -47,14 +49,18 @@ def hungarian(mission: Mission, *, seed: int = 0, time_limit_s: float | None = N
 
 
 def _match(
-    mission: Mission, free: list[VehicleState], available: list[TaskSpec], end_s: dict[int, float]
+    free: list[VehicleState], available: list[TaskSpec], typed: dict[int, set[int]]
 ) -> list[tuple[VehicleState, TaskSpec]]:
+    """One global matching; ``typed`` (per vehicle id the task indices of its type) skips
+    the pairs that could never match before the full check (a 600-task mission has
+    millions)."""
     if not free or not available:
         return []
     cost = np.full((len(free), len(available)), _INFEASIBLE)
     for i, state in enumerate(free):
+        mine = typed[state.vehicle.id]
         for j, spec in enumerate(available):
-            if state.can_take(spec):
+            if spec.index in mine and state.can_take(spec):
                 cost[i, j] = distance(state.position, spec.position)
     return [(free[i], available[j]) for i, j in min_cost_matching(cost)]
 
