@@ -14,7 +14,7 @@ from sitl.autopilot import Target
 from sitl.batch_autopilot import BatchAutopilot, TargetArrays, state_matrix
 from sitl.clock import SimClock
 from sitl.frames import Home
-from sitl.mavlink_endpoint import Address, MavlinkEndpoint
+from sitl.mavlink_endpoint import Address, FleetRouter, MavlinkEndpoint
 from sitl.physics import PhysicsVariant, World, control_ratio
 from sitl.vehicle import SimVehicle
 from sitl.vehicle_link import VehicleLink
@@ -134,6 +134,8 @@ class Fleet:
         """Clock of `times` [s]; the benchmark uses CPU time, which a busy machine does not
         inflate."""
         self._selector = selectors.DefaultSelector()
+        self.router = FleetRouter()
+        """Any vehicle's socket reaches every vehicle of the fleet (a shared port)."""
         self._stop = False
         model = MODELS[config.model]
         self.autopilot: BatchAutopilot | None = None
@@ -165,6 +167,7 @@ class Fleet:
             raise FleetError(f"cannot bind udp {cfg.bind_host}:{port} for sysid {sysid}: "
                              f"{exc.strerror or exc}") from exc  # fmt: skip
         self._selector.register(endpoint.sock, selectors.EVENT_READ, endpoint)
+        self.router.add(endpoint)
         vehicle = SimVehicle(
             sysid, MODELS[cfg.model], self.world, spawn_point(sysid, cfg.spacing_m),
             self.clock.dt,

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import logging
 import socket
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
@@ -26,6 +27,43 @@ Handler = Callable[[Message, Address], None]
 
 COMP_ID_AUTOPILOT = mavlink2.MAV_COMP_ID_AUTOPILOT1
 MAX_LEARNED_PEERS = 16
+PEER_RATE_HZ = 1000.0
+"""Datagrams per wall second one peer may have handled; beyond it they are dropped, counted."""
+PEER_BURST = 200
+"""Datagrams one peer may send at once (a parameter or mission burst) before the rate holds."""
+
+
+class FleetRouter:
+    """Lets every vehicle of a fleet be reached through any one vehicle's socket.
+
+    A packet targeted at another system of the fleet is handed to that vehicle,
+    with the sender's address, so it answers the sender directly; a
+    ground-station HEARTBEAT is handed to every vehicle, so each learns the
+    sender as a peer (and hears its ground station). This is what a shared
+    port needs: a client that talks to one port can address any system id.
+    """
+
+    def __init__(self) -> None:
+        self.endpoints: dict[int, MavlinkEndpoint] = {}
+
+    def add(self, endpoint: MavlinkEndpoint) -> None:
+        """Make `endpoint` reachable through its fleet."""
+        self.endpoints[endpoint.sysid] = endpoint
+        endpoint.router = self
+
+    def forward(self, msg: Message, addr: Address, via: MavlinkEndpoint) -> bool:
+        """Hand `msg` to the vehicle it targets; False if it is none of ours."""
+        target = self.endpoints.get(getattr(msg, "target_system", 0))
+        if target is None or target is via:
+            return False
+        target.deliver(msg, addr)
+        return True
+
+    def broadcast(self, msg: Message, addr: Address, via: MavlinkEndpoint) -> None:
+        """Hand a broadcast `msg` to every other vehicle."""
+        for endpoint in self.endpoints.values():
+            if endpoint is not via and msg.get_srcSystem() != endpoint.sysid:
+                endpoint.deliver(msg, addr)
 
 
 @dataclass
@@ -42,6 +80,10 @@ class LinkStats:
     """Handlers that raised."""
     sent: int = 0
     """Datagrams sent (one per message per peer)."""
+    dropped: int = 0
+    """Datagrams dropped unread because their peer was over its budget for the step."""
+    routed: int = 0
+    """Packets handed to another vehicle of the fleet (targeted at it, or heartbeats)."""
 
 
 class MavlinkEndpoint:
@@ -66,6 +108,11 @@ class MavlinkEndpoint:
         self.outputs: list[Address] = list(outputs)
         self.learned: list[Address] = []
         self.peers: list[Address] = list(self.outputs)
+        self.router: FleetRouter | None = None
+        self.peer_rate_hz = PEER_RATE_HZ
+        self.peer_burst = PEER_BURST
+        self._budget: dict[Address, float] = {}
+        self._refilled_at = time.monotonic()
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
             self.sock.bind(bind)
@@ -79,8 +126,32 @@ class MavlinkEndpoint:
         """The socket's file descriptor (for selectors)."""
         return self.sock.fileno()
 
-    def poll(self, max_datagrams: int = 256) -> int:
-        """Read and dispatch every waiting datagram (bounded); never blocks."""
+    def new_step(self) -> None:
+        """A control step began: refill every peer's inbound budget for the wall time passed.
+
+        Each peer has a bucket of `peer_burst` datagrams, refilled at `peer_rate_hz`;
+        peers that are back to a full bucket are forgotten.
+        """
+        now = time.monotonic()
+        refill = (now - self._refilled_at) * self.peer_rate_hz
+        self._refilled_at = now
+        if not self._budget or refill <= 0.0:
+            return
+        burst = float(self.peer_burst)
+        for peer, left in list(self._budget.items()):
+            left += refill
+            if left >= burst:
+                del self._budget[peer]
+            else:
+                self._budget[peer] = left
+
+    def poll(self, max_datagrams: int = 64) -> int:
+        """Read and dispatch waiting datagrams (bounded); never blocks.
+
+        A peer whose budget is spent (see `new_step`) has the rest read and
+        dropped unparsed (counted in `stats.dropped`), so one flooding peer
+        costs a read per datagram and cannot starve the fleet's clock.
+        """
         count = 0
         while count < max_datagrams:
             try:
@@ -91,7 +162,13 @@ class MavlinkEndpoint:
                 logger.debug("sysid %d: receive error %s", self.sysid, exc)
                 break
             count += 1
-            self.handle_datagram(data, (addr[0], addr[1]))
+            peer = (addr[0], addr[1])
+            left = self._budget.get(peer, float(self.peer_burst))
+            if left < 1.0:
+                self.stats.dropped += 1
+                continue
+            self._budget[peer] = left - 1.0
+            self.handle_datagram(data, peer)
         return count
 
     def handle_datagram(self, data: bytes, addr: Address) -> None:
@@ -113,12 +190,24 @@ class MavlinkEndpoint:
             return
         if msg.get_srcSystem() == self.sysid:
             return
-        self._learn(addr)
         target_sys = getattr(msg, "target_system", 0)
-        target_comp = getattr(msg, "target_component", 0)
-        if target_sys not in (0, self.sysid) or target_comp not in (0, self.compid):
+        if target_sys not in (0, self.sysid):
+            if self.router is not None and self.router.forward(msg, addr, self):
+                self.stats.routed += 1
+            else:
+                self.stats.filtered += 1
+            return
+        if kind == "HEARTBEAT" and self.router is not None:
+            self.router.broadcast(msg, addr, self)
+        self.deliver(msg, addr)
+
+    def deliver(self, msg: Message, addr: Address) -> None:
+        """Handle a packet meant for this vehicle (or broadcast), received from `addr`."""
+        self._learn(addr)
+        if getattr(msg, "target_component", 0) not in (0, self.compid):
             self.stats.filtered += 1
             return
+        kind = msg.get_type()
         self.stats.accepted += 1
         handler = self.handlers.get(kind)
         if handler is None:

@@ -95,7 +95,7 @@ class MissionStore:
 
     def replace(self, mission_type: int, items: list[MissionItem]) -> None:
         """Store a whole uploaded list (seq numbers as uploaded, 0..n-1)."""
-        cleaned = [replace(item, current=0, mission_type=mission_type) for item in items]
+        cleaned = [replace(item, mission_type=mission_type) for item in items]
         self.lists[mission_type] = cleaned
         self.version += 1
 

@@ -101,6 +101,7 @@ class VehicleLink:
 
     def service(self, now: float) -> None:
         """Send queued STATUSTEXTs and every telemetry message due at sim time `now` [s]."""
+        self.endpoint.new_step()
         if self.vehicle.copter.texts:
             self.service_texts()
         self.mission_protocol.service()
