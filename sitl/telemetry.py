@@ -21,6 +21,7 @@ from sitl.frames import (
     yaw_enu_to_ned,
     yaw_rate_enu_to_ned,
 )
+from sitl.mavlink_endpoint import LinkStats
 from sitl.vehicle import SimVehicle
 
 logger = logging.getLogger(__name__)
@@ -91,6 +92,8 @@ class Telemetry:
         self.home = home
         self.mav = mav
         self.epoch_s = time.time() if epoch_s is None else epoch_s
+        self.link_stats: LinkStats | None = None
+        """The endpoint's counters, reported in SYS_STATUS (set by the link)."""
         self.builders: dict[int, Callable[[int], Message | None]] = {
             M.MAVLINK_MSG_ID_HEARTBEAT: self.heartbeat,
             M.MAVLINK_MSG_ID_SYS_STATUS: self.sys_status,
@@ -194,7 +197,11 @@ class Telemetry:
         )  # fmt: skip
 
     def sys_status(self, _boot_ms: int = 0) -> Message:
-        """SYS_STATUS: sensors present, enabled and healthy (pre-arm bit included), battery."""
+        """SYS_STATUS: sensors (pre-arm bit included), battery, inbound drops and errors.
+
+        drop_rate_comm is the share of datagrams dropped by the per-peer budget
+        [0.01 %], errors_comm the malformed datagrams, both since start.
+        """
         c, b = self.vehicle.copter, self.vehicle.battery
         present = enabled = _SENSORS
         healthy = _SENSORS
@@ -212,10 +219,16 @@ class Telemetry:
             enabled &= ~M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
         if c.prearm_failure() is not None and not c.armed:
             healthy &= ~M.MAV_SYS_STATUS_PREARM_CHECK
+        drop_rate = errors = 0
+        st = self.link_stats
+        if st is not None:
+            seen = st.accepted + st.filtered + st.routed + st.dropped
+            drop_rate = min(10000, round(10000 * st.dropped / seen)) if seen else 0
+            errors = min(65535, st.rejected)
         return self.mav.sys_status_encode(
             present, enabled, healthy, 0,
             int(b.voltage_v * 1000.0), int(b.current_a * 100.0), int(round(b.remaining * 100.0)),
-            0, 0, 0, 0, 0, 0,
+            drop_rate, errors, 0, 0, 0, 0,
         )  # fmt: skip
 
     def attitude(self, boot_ms: int) -> Message:

@@ -71,6 +71,7 @@ class VehicleLink:
         self.home = home
         self.now = now
         self.telemetry = Telemetry(vehicle, home, endpoint.mav)
+        self.telemetry.link_stats = endpoint.stats
         self.commands = CommandHandler(vehicle, self.telemetry, home, now)
         self.statustext = StatusText(endpoint.mav)
         self.params: ParamTable = vehicle.params

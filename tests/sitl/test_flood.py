@@ -1,0 +1,101 @@
+"""A 10 000 per second command flood, with malformed and foreign packets, at one vehicle of three.
+
+The flooded vehicle keeps answering and flying; the fleet's clock (seen in the
+other vehicles' time_boot_ms) keeps pace with the speed-up asked for.
+"""
+
+from __future__ import annotations
+
+import math
+import multiprocessing
+import socket
+import subprocess
+import sys
+import time
+
+import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+from tests.sitl.mavlink_peer import MavlinkPeer
+from tests.sitl.test_cli import free_base_port
+
+pytestmark = pytest.mark.slow
+
+M = mavlink2
+SPEEDUP = 4.0
+FLOOD_HZ = 10_000
+FLOOD_S = 6.0
+
+
+def flood(port: int, seconds: float, rate_hz: int, seed: int) -> None:
+    """Send `rate_hz` datagrams a second to `port`: commands, garbage and foreign targets."""
+    import random
+
+    rng = random.Random(seed)
+    mav = M.MAVLink(None, srcSystem=77, srcComponent=1)
+    command = mav.command_long_encode(1, 1, 31999, 0, 0, 0, 0, 0, 0, 0, 0).pack(mav)
+    foreign = mav.command_long_encode(99, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0,
+                                      0).pack(mav)  # fmt: skip
+    garbage = [bytes(rng.randrange(256) for _ in range(rng.randrange(1, 80))) for _ in range(20)]
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    start = time.monotonic()
+    sent = 0
+    while (now := time.monotonic()) - start < seconds:
+        due = int((now - start) * rate_hz)
+        while sent < due:
+            k = sent % 10
+            data = garbage[sent % 20] if k == 0 else foreign if k == 1 else command
+            try:
+                sock.sendto(data, ("127.0.0.1", port))
+            except OSError:
+                pass
+            sent += 1
+        time.sleep(0.001)
+    sock.close()
+
+
+def boot_ms(peer: MavlinkPeer, sysid: int) -> tuple[float, int]:
+    m = peer.wait_for("SYSTEM_TIME", sysid, timeout_s=10.0)
+    return time.monotonic(), m.time_boot_ms
+
+
+def test_flood_at_one_vehicle(tmp_path: object) -> None:
+    peer = MavlinkPeer()
+    base = free_base_port(3)
+    cmd = [sys.executable, "-m", "sitl", "-n", "3", "--speedup", str(SPEEDUP), "--base-port",
+           str(base), "--out", f"127.0.0.1:{peer.port}", "--data-dir", "", "--log-level",
+           "WARNING"]  # fmt: skip
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    addr = ("127.0.0.1", base + 1)
+    ctx = multiprocessing.get_context("spawn")
+    flooder = ctx.Process(target=flood, args=(base + 1, FLOOD_S, FLOOD_HZ, 5), daemon=True)
+    try:
+        peer.wait_for("HEARTBEAT", 1, lambda m: m.system_status == M.MAV_STATE_STANDBY,
+                      timeout_s=20.0)  # fmt: skip
+        flooder.start()
+        time.sleep(0.5)
+        w0, t0 = boot_ms(peer, 2)
+        # The flooded vehicle answers every command and flies.
+        custom = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        assert peer.command(addr, 1, M.MAV_CMD_DO_SET_MODE, custom, M.COPTER_MODE_GUIDED) == 0
+        assert peer.command(addr, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == 0
+        assert peer.command(addr, 1, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 5.0) == 0
+        peer.wait_for("GLOBAL_POSITION_INT", 1, lambda m: m.relative_alt > 4700, timeout_s=10.0)
+        for _ in range(5):
+            assert peer.command(addr, 1, M.MAV_CMD_REQUEST_MESSAGE,
+                                M.MAVLINK_MSG_ID_HOME_POSITION) == 0  # fmt: skip
+        assert flooder.is_alive()  # all of that happened under the flood
+        w1, t1 = boot_ms(peer, 3)
+        pace = (t1 - t0) / 1000.0 / (w1 - w0)
+        assert pace > 0.5 * SPEEDUP, f"fleet ran at {pace:.2f}x of {SPEEDUP}x under the flood"
+        flooder.join(FLOOD_S + 5.0)
+        ss = peer.wait_for("SYS_STATUS", 1, lambda m: m.drop_rate_comm > 0, timeout_s=5.0)
+        assert ss.errors_comm > 0  # the garbage was counted as malformed
+        lp = peer.wait_for("LOCAL_POSITION_NED", 1)
+        assert math.dist((lp.x, lp.y, lp.z), (0.0, 0.0, -5.0)) < 0.5  # still holding its point
+    finally:
+        if flooder.is_alive():
+            flooder.terminate()
+        proc.terminate()
+        proc.wait(10.0)
+        peer.close()
