@@ -11,6 +11,7 @@ import threading
 from pathlib import Path
 from types import FrameType
 
+from sitl import signing
 from sitl.fleet import DEFAULT_HOME, DEFAULT_OUTPUTS, Fleet, FleetConfig, FleetError
 from sitl.frames import Home
 from sitl.mavlink_endpoint import Address
@@ -54,6 +55,13 @@ def _speedup(text: str) -> float:
     if math.isnan(value) or value < 0.0:
         raise argparse.ArgumentTypeError("speed-up must be >= 0 (0 or inf: as fast as possible)")
     return value
+
+
+def _signing_key(text: str) -> bytes:
+    try:
+        return signing.key_from_text(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
@@ -145,6 +153,14 @@ def build_parser(prog: str = "python -m sitl") -> argparse.ArgumentParser:
         help="where each vehicle keeps the parameters set on it (sysid-N.parm); '' keeps "
         "them in memory only",
     )
+    ap.add_argument(
+        "--signing-key",
+        type=_signing_key,
+        default=None,
+        metavar="KEY",
+        help="sign MAVLink 2 traffic and accept only signed packets: 64 hex digits, or a "
+        "passphrase (hashed as MAVProxy's 'signing setup' does)",
+    )
     ap.add_argument("--gui", action="store_true", help="open the PyBullet GUI")
     ap.add_argument(
         "--processes",
@@ -234,6 +250,9 @@ def main(argv: list[str] | None = None, prog: str = "python -m sitl") -> int:
         if str(args.data_dir) not in ("", "."):
             for vehicle in fleet.vehicles:
                 vehicle.params.attach(args.data_dir)
+        if args.signing_key is not None:
+            for link in fleet.links:
+                signing.enable(link.endpoint.mav, args.signing_key)
         try:
             if not stopping.is_set():
                 fleet.run(args.duration)
