@@ -86,6 +86,21 @@ class MavlinkPeer:
         )
         return int(ack.result)
 
+    def drain(self) -> None:
+        """Forget what is queued on the socket, so the next message is a fresh one."""
+        self.sock.setblocking(False)
+        try:
+            while True:
+                try:
+                    data, _ = self.sock.recvfrom(65535)
+                except (BlockingIOError, InterruptedError):
+                    break
+                for m in self.mav.parse_buffer(data) or []:
+                    if m.get_type() == "STATUSTEXT":
+                        self.statustexts.append((m.get_srcSystem(), m.text))
+        finally:
+            self.sock.settimeout(0.05)
+
     def wait_text(self, sysid: int, part: str, timeout_s: float = 5.0) -> str:
         """A STATUSTEXT from `sysid` containing `part`, received before or within the wait."""
         deadline = time.monotonic() + timeout_s
