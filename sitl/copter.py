@@ -325,9 +325,10 @@ class Copter:
         return Target(position=(point[0], point[1], s.z), velocity=(0.0, 0.0, -speed))
 
     def stopping_point(self, s: RigidState) -> Vec3:
-        """Where braking at `decel_mps2` from the present velocity ends [m; ENU]."""
+        """Where braking at WPNAV_ACCEL (at most `decel_mps2`) from here ends [m; ENU]."""
         speed = math.hypot(s.vx, s.vy)
-        k = speed / (2.0 * self.decel_mps2)
+        decel = min(self.params["WPNAV_ACCEL"] / 100.0, self.decel_mps2)
+        k = speed / (2.0 * decel)
         return (s.x + s.vx * k, s.y + s.vy * k, s.z)
 
     # --- internals ---------------------------------------------------------------

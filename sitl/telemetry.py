@@ -227,7 +227,7 @@ class Telemetry:
             errors = min(65535, st.rejected)
         return self.mav.sys_status_encode(
             present, enabled, healthy, 0,
-            int(b.voltage_v * 1000.0), int(b.current_a * 100.0), int(round(b.remaining * 100.0)),
+            int(b.voltage_v * 1000.0), int(b.current_a * 100.0), self.battery_pct(),
             drop_rate, errors, 0, 0, 0, 0,
         )  # fmt: skip
 
@@ -282,6 +282,14 @@ class Telemetry:
         throttle = min(100, round(100.0 * self.vehicle.thrust_ratio / 2.0))
         return self.mav.vfr_hud_encode(speed, speed, hdg, throttle, self.home.alt_m + s.z, s.vz)
 
+    def battery_pct(self) -> int:
+        """Charge left [%], as the autopilot reckons it: used mAh against BATT_CAPACITY."""
+        capacity = self.vehicle.params["BATT_CAPACITY"]
+        if capacity <= 0:
+            return -1
+        used = self.vehicle.battery.consumed_mah
+        return max(0, min(100, round(100.0 * (1.0 - used / capacity))))
+
     def battery_status(self, _boot_ms: int = 0) -> Message:
         """BATTERY_STATUS: per-cell voltages, current, charge used and left."""
         b = self.vehicle.battery
@@ -296,7 +304,7 @@ class Telemetry:
         )[level]  # fmt: skip
         return self.mav.battery_status_encode(
             0, M.MAV_BATTERY_FUNCTION_ALL, M.MAV_BATTERY_TYPE_LIPO, 32767, volts,
-            round(b.current_a * 100.0), round(b.consumed_mah), -1, round(b.remaining * 100.0),
+            round(b.current_a * 100.0), round(b.consumed_mah), -1, self.battery_pct(),
             0, charge, [0, 0, 0, 0], 0, 0,
         )  # fmt: skip
 

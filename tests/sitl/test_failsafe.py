@@ -151,3 +151,18 @@ def test_crash_disarms_and_is_counted(sim: Sim) -> None:
         sim.t += 1.0 / 240.0
     assert c.crashed and c.crashes == 1 and "Crash: Disarming" in sim.texts()
     assert c.arm() is Result.FAILED
+
+
+def test_batt_capacity_sets_the_reported_charge(sim: Sim) -> None:
+    from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+    from sitl.fleet import DEFAULT_HOME
+    from sitl.telemetry import Telemetry
+
+    tel = Telemetry(sim.v, DEFAULT_HOME, mavlink2.MAVLink(None, 1, 1))
+    b = sim.v.battery
+    b.consumed_mah = 0.25 * b.model.capacity_mah
+    assert tel.sys_status().battery_remaining == 75
+    sim.copter.params.set("BATT_CAPACITY", 0.5 * b.model.capacity_mah)
+    assert tel.sys_status().battery_remaining == 50
+    assert tel.battery_status().battery_remaining == 50
