@@ -6,6 +6,7 @@ import threading
 import time
 from pathlib import Path
 
+import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from sitl.params import ParamTable, param_file
@@ -84,9 +85,11 @@ def test_download_with_lost_packets(running: RunningFleet) -> None:
         table = running.fleet.vehicles[1].params
         assert sorted(got) == list(range(len(table)))
         for index, (name, value) in got.items():
-            assert table.lookup(index=index)[1].name == name  # type: ignore[index]
+            param = table.lookup(index=index)[1]  # type: ignore[index]
+            assert param.name == name and param.value == pytest.approx(value, rel=1e-6)
         assert got[table.lookup("SYSID_THISMAV")[0]][1] == 2  # type: ignore[index]
-        for attempt in range(20):
+        pv = None
+        for _attempt in range(20):  # a lost PARAM_SET or PARAM_VALUE is simply sent again
             lossy.send(lossy.mav.param_set_encode(2, 1, b"WPNAV_RADIUS", 150.0, 9), addr)
             try:
                 pv = lossy.wait_for("PARAM_VALUE", 2, lambda m: m.param_id == "WPNAV_RADIUS",
@@ -94,7 +97,7 @@ def test_download_with_lost_packets(running: RunningFleet) -> None:
                 break
             except TimeoutError:
                 continue
-        assert pv.param_value == 150.0 and attempt < 19
+        assert pv is not None and pv.param_value == 150.0
     finally:
         lossy.close()
 
