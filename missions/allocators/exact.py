@@ -34,7 +34,10 @@ feasible. Returned routes are always re-timed and scored by
 Solved in two phases within the time limit. A hint, when given, starts both
 phases with a complete, feasible assignment of every variable. Phase 1 maximises the number of done
 tasks; it is skipped when the hint already does every task (the maximum is
-then trivially proven). Phase 2 fixes that number and maximises ``U``.
+then trivially proven). Phase 2 fixes that number and maximises ``U``. A
+model too large to build within the budget is not solved (``status``
+``NOT_BUILT``): its size grows with the square of the tasks each vehicle can
+reach (about 400 000 arcs at 200 vehicles and 600 tasks).
 ``Plan.info`` reports each phase's status, the proven maximum of done tasks
 and the bound on ``U`` (``utility_bound``; equal to the plan's ``U`` up to
 rounding when ``proven``).
