@@ -317,7 +317,9 @@ def run_benchmark(
     if cfg.process_vehicles:
         for k in (1, 2):
             procs.append(run_processes(cfg.process_vehicles, k, cfg))
-            report(f"{cfg.process_vehicles} vehicles, --processes {k}: RTF {procs[-1].rtf:.2f}")
+            p = procs[-1]
+            report(f"{cfg.process_vehicles} vehicles, --processes {k}: RTF {p.rtf:.2f} (wall), "
+                   f"{p.cpu_rtf:.2f} (own core)")  # fmt: skip
     meta["load_after"] = _load()
     result: dict[str, object] = {
         "meta": meta, "config": asdict(cfg), "sizes": [asdict(r) for r in sizes],
@@ -325,6 +327,7 @@ def run_benchmark(
     }  # fmt: skip
     if len(procs) == 2:
         result["processes_ratio"] = procs[1].rtf / procs[0].rtf
+        result["processes_cpu_ratio"] = procs[1].cpu_rtf / procs[0].cpu_rtf
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "sitl_bench.json").write_text(json.dumps(result, indent=2) + "\n")
     md = markdown(result)
@@ -368,11 +371,17 @@ def markdown(result: dict) -> str:
     ]  # fmt: skip
     lines += [_size_row(SizeResult(**r)) for r in result["sizes"]]
     if result["processes"]:
-        lines += ["", "| vehicles | processes | RTF (slowest process) | per process |",
-                  "|---:|---:|---:|---|"]  # fmt: skip
+        lines += ["", "| vehicles | processes | RTF (wall) | per process | RTF (own core) | "
+                  "per process |", "|---:|---:|---:|---|---:|---|"]  # fmt: skip
         for p in result["processes"]:
             per = ", ".join(f"{x:.2f}" for x in p["rtf_per_process"])
-            lines.append(f"| {p['vehicles']} | {p['processes']} | {p['rtf']:.2f} | {per} |")
+            cpu = ", ".join(f"{x:.2f}" for x in p["cpu_rtf_per_process"])
+            lines.append(f"| {p['vehicles']} | {p['processes']} | {p['rtf']:.2f} | {per} | "
+                         f"{p['cpu_rtf']:.2f} | {cpu} |")  # fmt: skip
         if "processes_ratio" in result:
-            lines += ["", f"--processes 2 / --processes 1: {result['processes_ratio']:.2f}x"]
+            lines += [
+                "",
+                f"--processes 2 / --processes 1: {result['processes_ratio']:.2f}x in "
+                f"wall time, {result['processes_cpu_ratio']:.2f}x with a core each.",
+            ]
     return "\n".join(lines) + "\n"

@@ -4,17 +4,21 @@ The fleet runs as ``python -m sitl --processes K --speedup 0``; the bench's
 ground station flies every vehicle over MAVLink and reads each process's
 clock from its telemetry. Only LOCAL_POSITION_NED is decoded (picked by the
 message id in the MAVLink 2 header), so the bench takes little of the CPU it
-measures. The fleet's real-time factor is its slowest process's.
+measures. The fleet's real-time factor is its slowest process's: in wall time
+as the machine's load allowed, and per CPU second of each process (what it
+reaches on a core of its own, which a shared machine cannot always give).
 """
 
 from __future__ import annotations
 
+import os
 import signal
 import subprocess
 import sys
 import tempfile
 import time
 from dataclasses import dataclass
+from pathlib import Path
 from typing import IO
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
@@ -37,6 +41,9 @@ class ProcessResult:
     rtf: float
     """Slowest process: sim seconds per wall second over the window."""
     rtf_per_process: list[float]
+    cpu_rtf: float
+    """Slowest process: sim seconds per CPU second, i.e. its RTF on a core of its own."""
+    cpu_rtf_per_process: list[float]
     flying: int
 
 
@@ -60,6 +67,20 @@ class _Watch:
 
     def sim_s(self, sysid: int) -> float:
         return self.seen[sysid][0] if sysid in self.seen else 0.0
+
+
+def _sim_processes(proc: subprocess.Popen[bytes], processes: int) -> list[int]:
+    """PIDs of the processes that run vehicles, in system-id order (spawn order)."""
+    if processes == 1:
+        return [proc.pid]
+    path = Path(f"/proc/{proc.pid}/task/{proc.pid}/children")
+    return [int(c) for c in path.read_text().split()]
+
+
+def _cpu_s(pid: int) -> float:
+    """User + system CPU time of a process so far [s] (Linux /proc)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def _check_alive(proc: subprocess.Popen[bytes], log: IO[str]) -> None:
@@ -108,7 +129,11 @@ def run_processes(n: int, processes: int, cfg: BenchConfig) -> ProcessResult:
     firsts = [first for first, _ in split(n, 1, processes)]
     try:
         flying = _take_off(proc, watch, n, spacing, log)
+        pids = _sim_processes(proc, processes)
+        if len(pids) != processes:
+            raise RuntimeError(f"expected {processes} simulator processes, found {pids}")
         start = {p: watch.seen[p] for p in firsts}
+        cpu0 = [_cpu_s(pid) for pid in pids]
         next_point = watch.sim_s(firsts[0]) + POINT_EVERY_S
         while min(watch.sim_s(p) - start[p][0] for p in firsts) < cfg.process_window_s:
             _check_alive(proc, log)
@@ -119,9 +144,11 @@ def run_processes(n: int, processes: int, cfg: BenchConfig) -> ProcessResult:
                 for sysid in range(1, n + 1):
                     gcs.heartbeat(sysid)
                     gcs.fly_to_random_point(sysid, spacing)
-        rtfs = [(watch.seen[p][0] - start[p][0]) / (watch.seen[p][2] - start[p][2])
-                for p in firsts]  # fmt: skip
-        return ProcessResult(n, processes, min(rtfs), rtfs, flying)
+        cpu = [_cpu_s(pid) - c0 for pid, c0 in zip(pids, cpu0, strict=True)]
+        sim = [watch.seen[p][0] - start[p][0] for p in firsts]
+        rtfs = [d / (watch.seen[p][2] - start[p][2]) for d, p in zip(sim, firsts, strict=True)]
+        cpu_rtfs = [d / c for d, c in zip(sim, cpu, strict=True)]
+        return ProcessResult(n, processes, min(rtfs), rtfs, min(cpu_rtfs), cpu_rtfs, flying)
     finally:
         if proc.poll() is None:
             proc.send_signal(signal.SIGTERM)

@@ -45,6 +45,8 @@ def test_short_benchmark_reports_every_part(tmp_path: Path) -> None:
     assert [p["processes"] for p in saved["processes"]] == [1, 2]
     assert all(p["flying"] == cfg.process_vehicles and p["rtf"] > 0 for p in saved["processes"])
     assert len(saved["processes"][1]["rtf_per_process"]) == 2
+    assert len(saved["processes"][1]["cpu_rtf_per_process"]) == 2
+    assert all(p["cpu_rtf"] > 0 for p in saved["processes"])
     md = (tmp_path / "sitl_bench.md").read_text()
     assert "| vehicles | flying | RTF (CPU) | RTF (wall) |" in md
     assert "--processes 2 / --processes 1" in md
