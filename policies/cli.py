@@ -113,7 +113,8 @@ def _train_controller(args: argparse.Namespace) -> int:
     )
     if args.export:
         try:
-            meta = export_checkpoint(Path(args.export), ship=args.ship, command=command_line())
+            meta = export_checkpoint(Path(args.export), ship=args.ship, command=command_line(),
+                                     best=args.best)
         except FileNotFoundError as exc:
             print(f"swarmlink train controller: error: {exc}", file=sys.stderr)
             return 2
@@ -259,6 +260,11 @@ def add_train_subcommands(kinds: argparse._SubParsersAction) -> None:  # type: i
         default=None,
         help="train nothing: export RUN_DIR's latest checkpoint as a policy (with --ship, "
         "as the default)",
+    )
+    p.add_argument(
+        "--best",
+        action="store_true",
+        help="with --export: the run's best periodic evaluation instead of its latest checkpoint",
     )
     p.set_defaults(func=_train_controller)
 

@@ -36,7 +36,14 @@ from policies.env import EnvConfig, SwarmEnv, VehicleVecEnv
 from policies.guidance import GuidanceController
 from policies.observation import ActionSpec, ObservationSpec
 from policies.pool import SMALL_BOUND
-from policies.ppo import DEFAULT_POLICY, NET_ARCH, ActorPolicy, PPOController, actor_network
+from policies.ppo import (
+    DEFAULT_POLICY,
+    NET_ARCH,
+    ActorPolicy,
+    PPOController,
+    actor_network,
+    load_policy,
+)
 from policies.rewards import RewardConfig
 from policies.runner import EpisodeResult, run_episode, summarise
 from policies.scenarios import Scenario, antipodal_scenario, pool_scenario, scaled_bounds
@@ -129,17 +136,22 @@ def eval_scenarios() -> list[tuple[str, Scenario]]:
     ]
 
 
-def evaluate_policy(policy: ActorPolicy | None, autopilot_hz: float = 240.0,
+def evaluate_policy(policy: ActorPolicy | str | None, autopilot_hz: float = 240.0,
                     seed: int = 0) -> dict[str, dict[str, float]]:
-    """Task metrics on `eval_scenarios` for ``policy`` (or the guidance law when None).
+    """Task metrics on `eval_scenarios` for ``policy``, or the classical controller of
+    that name (None: the guidance law).
 
     Flown at the SITL's own autopilot rate (240 Hz), whatever the training rate.
     """
+    from policies import make_controller
+
     results: list[EpisodeResult] = []
     for model, scenario in eval_scenarios():
         sim = SimConfig(model=model, autopilot_hz=autopilot_hz)
+        near = sim.near_miss_distance_m
         controller = (GuidanceController() if policy is None
-                      else PPOController(policy, near_miss_m=sim.near_miss_distance_m))
+                      else make_controller(policy, near) if isinstance(policy, str)
+                      else PPOController(policy, near_miss_m=near))
         results.append(run_episode(controller, scenario, sim, max_time_s=90.0, seed=seed))
     out = {f"{m}/{r.scenario}": summarise([r]) for (m, _), r in
            zip(eval_scenarios(), results, strict=True)}
@@ -444,33 +456,48 @@ def train(cfg: TrainConfig, run_dir: Path, resume: bool = False,
 
 
 def export_checkpoint(run_dir: Path, ship: bool = False, command: str | None = None,
-                      evaluate: bool = True) -> dict[str, Any]:
-    """Export the latest checkpoint of ``run_dir`` as a policy (and optionally ship it).
+                      evaluate: bool = True, best: bool = False) -> dict[str, Any]:
+    """Export the latest checkpoint of ``run_dir`` (or, with ``best``, its best periodic
+    evaluation) as a policy, and optionally ship it.
 
     For a run that was stopped before it finished, or to ship an earlier
-    checkpoint: the metadata records the checkpoint's steps and the run's
-    configuration, and (with ``evaluate``) fresh evaluation figures.
+    checkpoint: the metadata records the steps, the run's configuration and
+    wall time, and (with ``evaluate``) fresh figures beside guidance and ORCA.
     """
     ck = run_dir / "checkpoints"
     if not (ck / "latest.zip").is_file():
         raise FileNotFoundError(f"{run_dir} has no checkpoint to export")
     cfg = TrainConfig(**json.loads((run_dir / "config.json").read_text()))
-    model = PPO.load(ck / "latest.zip", device="cpu")
-    with (ck / "latest_vecnorm.pkl").open("rb") as f:
-        vecnorm = pickle.load(f)
-    policy = export_policy(model, vecnorm, cfg)
     state = json.loads((ck / "latest.json").read_text())
+    trained_steps = int(state.get("steps", 0))
+    if best:
+        best_file = run_dir / "best" / "ppo_swarm"
+        if not best_file.with_suffix(".json").is_file():
+            raise FileNotFoundError(f"{run_dir} has no best evaluation to export")
+        policy = load_policy(best_file)
+        steps = int(policy.metadata["steps"])
+        selected = (f"the best periodic evaluation of the run (completion, then collisions, "
+                    f"near-misses, time), at {steps} of the {trained_steps} steps trained")
+    else:
+        model = PPO.load(ck / "latest.zip", device="cpu")
+        with (ck / "latest_vecnorm.pkl").open("rb") as f:
+            vecnorm = pickle.load(f)
+        policy = export_policy(model, vecnorm, cfg)
+        steps, selected = int(model.num_timesteps), "the latest checkpoint"
     started_by = run_dir / "command.txt"
     meta = {
         "command": (started_by.read_text().strip() if started_by.is_file()
                     else "swarmlink train controller"),
         "exported_with": command,
-        "steps": int(model.num_timesteps),
+        "steps": steps,
+        "steps_trained": trained_steps,
+        "selected": selected,
         "seed": cfg.seed,
         "config": asdict(cfg),
         "wall_time_s": state.get("wall_time_s"),
         "exported_from": "checkpoint",
         "evaluation": ({"ppo": evaluate_policy(policy), "guidance": evaluate_policy(None),
+                        "orca": evaluate_policy("orca"),
                         "note": "fixed scenarios of policies.train.eval_scenarios, flown at "
                                 "the SITL's 240 Hz autopilot rate"} if evaluate else {}),
         "torch": torch.__version__,

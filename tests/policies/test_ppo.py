@@ -14,7 +14,7 @@ from policies.ppo import DEFAULT_POLICY, PolicyFileError, PPOController, load_po
 from policies.runner import run_episode
 from policies.scenarios import pool_scenario
 from policies.sim import SimConfig
-from policies.train import TrainConfig, parse_fleets, train
+from policies.train import TrainConfig, export_checkpoint, parse_fleets, train
 
 
 @pytest.fixture(scope="module")
@@ -52,6 +52,13 @@ def test_orca_based_training_starts_at_orca_and_ships_its_base(tmp_path: Path) -
     assert meta["config"]["action_base"] == "orca"
     policy = load_policy(tmp_path / "policy" / "ppo_swarm")
     assert policy.action_spec.base == "orca"
+    with pytest.raises(FileNotFoundError, match="no best evaluation"):
+        export_checkpoint(tmp_path, evaluate=False, best=True)
+    policy.save(tmp_path / "best" / "ppo_swarm", {"steps": 64})  # as a periodic evaluation does
+    exported = export_checkpoint(tmp_path, evaluate=False, best=True)
+    assert exported["steps"] == 64 and exported["steps_trained"] == meta["steps"]
+    assert "best periodic evaluation" in exported["selected"]
+    assert load_policy(tmp_path / "policy" / "ppo_swarm").action_spec.base == "orca"
     meta_file = tmp_path / "policy" / "ppo_swarm.json"
     bad = json.loads(meta_file.read_text())
     bad["action"]["base"] = "rvo"
