@@ -8,10 +8,13 @@ scheduled, scored :class:`Plan`::
     plan = allocate(mission, "hungarian", seed=0)
 
 ``time_limit_s`` is a wall-clock budget [s] (``None``: the method's default);
-methods that search stop when it is spent. Search methods also take
+methods that search stop when it is spent and return their best plan so far,
+at any scale (the clock starts before the mission is compiled). Search
+methods, the exact ``reference`` and the OR-tools ones also take
 ``iterations``, a budget of iterations with which the same seed gives the same
 plan on any machine (see :mod:`missions.allocators.budget`); asking it of a
-method without one is an error. The server, the command line and the
+method without one is an error. ``options`` passes what only some methods
+take (``reference``'s ``hint``). The server, the command line and the
 benchmark all list methods with :func:`allocator_names` and run them with
 :func:`allocate`. Every plan says which tasks it leaves undone and why
 (``Plan.undone``, :mod:`missions.undone`).

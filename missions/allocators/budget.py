@@ -7,6 +7,12 @@ after that many checks, so the same seed gives the same plan on any machine.
 Given alone, an iteration budget lifts the wall-clock default; given with a
 time limit, whichever is spent first stops the search (then determinism holds
 only while the iteration budget binds first).
+
+Work inside one iteration that can take seconds on a large mission (a
+construction, a population's scoring, a model's build, a network's rollout)
+checks :meth:`Deadline.timed_out`, which counts nothing, so the time limit
+holds at every scale without changing what an iteration budget counts.
+OR-tools' routing search takes both limits through :func:`routing_limits`.
 """
 
 from __future__ import annotations
