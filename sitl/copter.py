@@ -365,6 +365,9 @@ class Copter:
         self.say(Severity.INFO, text)
 
     def _auto_disarm(self, now: float) -> None:
+        if self.mode in (Mode.LAND, Mode.RTL):  # their landing detector disarms at once
+            self._disarm("Disarming motors (landed)")
+            return
         delay = self.params["DISARM_DELAY"]
         if self.mode is Mode.AUTO and self.auto is not None and self.auto.wants_takeoff(self):
             return

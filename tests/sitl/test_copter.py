@@ -160,3 +160,11 @@ def test_low_battery_triggers_rtl(sim: Sim) -> None:
     sim.v.battery.consumed_mah = 0.9 * QUAD_1500.battery.capacity_mah
     sim.run(0.1)
     assert c.mode is Mode.RTL
+
+
+def test_land_on_the_ground_disarms_at_once(sim: Sim) -> None:
+    c = sim.v.copter
+    assert c.set_mode(Mode.GUIDED) is Result.ACCEPTED and c.arm() is Result.ACCEPTED
+    assert c.set_mode(Mode.LAND) is Result.ACCEPTED
+    sim.run(0.1)
+    assert not c.armed  # the server's land_all relies on this (ArduCopter's LAND does it)
