@@ -31,6 +31,9 @@ from sitl.vehicle_models import GRAVITY_MPS2, VehicleModel
 STATE_ROWS = 18
 """Rows of a state matrix: x y z, vx vy vz, p q r, then the 9 rotation entries (row-major)."""
 _ZERO3 = (0.0, 0.0, 0.0)
+_NEXT = [1, 2, 0]
+_AFTER = [2, 0, 1]
+"""Row orders for cross products: (a x b) = a[_NEXT] b[_AFTER] - a[_AFTER] b[_NEXT]."""
 _TINY = 1e-300
 """Guards divisions whose result the cascade then discards (as the scalar code's branches)."""
 
@@ -83,8 +86,10 @@ class TargetArrays:
         return cls(a[0:3], a[6], a[3:6], a[7], a[8], a[9] > 0.0, a[10])
 
 
-def _sqrt_controller(error: np.ndarray, kp: float, accel: float) -> np.ndarray:
-    linear = accel / (kp * kp)
+def _sqrt_controller(
+    error: np.ndarray, kp: np.ndarray, accel: np.ndarray, linear: np.ndarray
+) -> np.ndarray:
+    """`sitl.autopilot.sqrt_controller` row-wise: gains and limits are (rows, 1) arrays."""
     mag = np.abs(error)
     far = np.copysign(np.sqrt((2.0 * accel) * np.maximum(mag - 0.5 * linear, 0.0)), error)
     return np.where(mag <= linear, kp * error, far)
@@ -115,6 +120,16 @@ class BatchAutopilot:
         self._tan_tilt = math.tan(model.limits.max_tilt_rad)
         self._a_max_xy = GRAVITY_MPS2 * self._tan_tilt
         self._ff_gain = min(1.0, dt / 0.05)
+        lim = model.limits
+        self._pos_kp = np.array([[g.pos_p_xy], [g.pos_p_z]])
+        self._pos_accel = np.array([[lim.decel_xy_mps2], [0.5 * lim.max_accel_z_mps2]])
+        self._pos_linear = self._pos_accel / (self._pos_kp * self._pos_kp)
+        self._rate_max = np.array([[lim.max_rate_tilt_radps], [lim.max_rate_tilt_radps],
+                                   [lim.max_rate_yaw_radps]])  # fmt: skip
+        self._rate_gain = np.array([[model.ixx * g.rate_p_tilt], [model.iyy * g.rate_p_tilt],
+                                    [model.izz * g.rate_p_yaw]])  # fmt: skip
+        self._coupling = np.array([[model.izz - model.iyy], [model.ixx - model.izz],
+                                   [model.iyy - model.ixx]])  # fmt: skip
         self._vel_p = np.array([[g.vel_p_xy], [g.vel_p_xy], [g.vel_p_z]])
         self._vel_i_dt = np.array([[g.vel_i_xy], [g.vel_i_xy], [g.vel_i_z]])
         mixer = Mixer(model)
@@ -148,15 +163,17 @@ class BatchAutopilot:
         return self._attitude_and_rates(s, acc, sp, yaw_now, t.yaw_rate)
 
     def _velocity_command(self, s: np.ndarray, t: TargetArrays) -> np.ndarray:
-        lim, g = self.model.limits, self.model.gains
+        lim = self.model.limits
         e = t.position - s[0:3]
-        dist = np.hypot(e[0], e[1])
-        moving = dist > 1e-9
-        speed = _sqrt_controller(dist, g.pos_p_xy, lim.decel_xy_mps2)
+        err = np.empty((2, e.shape[1]))
+        err[0] = dist = np.hypot(e[0], e[1])
+        err[1] = e[2]
+        speed = _sqrt_controller(err, self._pos_kp, self._pos_accel, self._pos_linear)
+        speed *= t.has_position
         v = np.empty_like(e)
-        v[0:2] = speed * e[0:2] / np.maximum(dist, _TINY)
-        v[0:2] *= moving * t.has_position
-        v[2] = _sqrt_controller(e[2], g.pos_p_z, 0.5 * lim.max_accel_z_mps2) * t.has_position
+        v[0:2] = speed[0] * e[0:2] / np.maximum(dist, _TINY)
+        v[0:2] *= dist > 1e-9
+        v[2] = speed[1]
         v += t.velocity
         cap = np.minimum(lim.max_speed_xy_mps, t.max_speed_xy)
         v[0:2] *= np.minimum(cap / np.maximum(np.hypot(v[0], v[1]), _TINY), 1.0)
@@ -193,7 +210,7 @@ class BatchAutopilot:
         self, s: np.ndarray, acc: np.ndarray, yaw_sp: np.ndarray, yaw_now: np.ndarray,
         yaw_rate_ff: np.ndarray,
     ) -> np.ndarray:  # fmt: skip
-        m, g, lim = self.model, self.model.gains, self.model.limits
+        m, g = self.model, self.model.gains
         f = m.mass_kg * acc
         f[2] = np.maximum(m.mass_kg * (GRAVITY_MPS2 + acc[2]), 0.1 * m.weight_n)
         f_xy = np.maximum(np.hypot(f[0], f[1]), _TINY)
@@ -203,34 +220,31 @@ class BatchAutopilot:
         b2 = np.empty_like(b3)
         b2[0], b2[1], b2[2] = -b3[2] * cy, b3[2] * cx, b3[0] * cy - b3[1] * cx
         b2 /= np.sqrt((b2 * b2).sum(axis=0))
-        b1 = np.empty_like(b3)
-        b1[0] = b2[1] * b3[2] - b2[2] * b3[1]
-        b1[1] = b2[2] * b3[0] - b2[0] * b3[2]
-        b1[2] = b2[0] * b3[1] - b2[1] * b3[0]
+        b1 = b2[_NEXT] * b3[_AFTER] - b2[_AFTER] * b3[_NEXT]
         r = s[9:18]
         # M = Rd^T R; the tilt error is the skew part of M (Lee et al. 2010).
         m21 = (b3 * r[1::3]).sum(axis=0)
         m12 = (b2 * r[2::3]).sum(axis=0)
         m02 = (b1 * r[2::3]).sum(axis=0)
         m20 = (b3 * r[0::3]).sum(axis=0)
-        rmax, ymax = lim.max_rate_tilt_radps, lim.max_rate_yaw_radps
-        wx = _clamp((-0.5 * g.att_p_tilt) * (m21 - m12), rmax)
-        wy = _clamp((-0.5 * g.att_p_tilt) * (m02 - m20), rmax)
-        wz = _clamp(g.att_p_yaw * _wrap_pi(yaw_sp - yaw_now) + yaw_rate_ff, ymax)
-        p, q, rr = s[6], s[7], s[8]
-        tx = m.ixx * g.rate_p_tilt * (wx - p) + (m.izz - m.iyy) * q * rr
-        ty = m.iyy * g.rate_p_tilt * (wy - q) + (m.ixx - m.izz) * rr * p
-        tz = m.izz * g.rate_p_yaw * (wz - rr) + (m.iyy - m.ixx) * p * q
-        thrust = np.maximum((f * r[2::3]).sum(axis=0), 0.0)
-        return self._mix(thrust, tx, ty, tz)
+        w = np.empty_like(b3)
+        w[0] = (-0.5 * g.att_p_tilt) * (m21 - m12)
+        w[1] = (-0.5 * g.att_p_tilt) * (m02 - m20)
+        w[2] = g.att_p_yaw * _wrap_pi(yaw_sp - yaw_now) + yaw_rate_ff
+        w = np.minimum(np.maximum(w, -self._rate_max), self._rate_max)
+        rates = s[6:9]
+        # Body torques: rate error through the inertia, plus the gyroscopic coupling.
+        u = np.empty((4, w.shape[1]))
+        u[1:4] = self._rate_gain * (w - rates) + self._coupling * (rates[_NEXT] * rates[_AFTER])
+        u[0] = np.maximum((f * r[2::3]).sum(axis=0), 0.0)
+        return self._mix(u)
 
-    def _mix(
-        self, thrust: np.ndarray, tx: np.ndarray, ty: np.ndarray, tz: np.ndarray
-    ) -> np.ndarray:
-        """`Mixer.motor_speeds` for every vehicle: yaw given up first, then thrusts clipped."""
+    def _mix(self, u: np.ndarray) -> np.ndarray:
+        """`Mixer.motor_speeds` for every vehicle from (thrust, torques) rows: yaw given up
+        first, then thrusts clipped."""
         inv, lo, hi = self._inv, self._f_lo, self._f_hi
-        base = inv[:, 0:1] * thrust + inv[:, 1:2] * tx + inv[:, 2:3] * ty
-        yaw = inv[:, 3:4] * tz
+        base = inv[:, 0:3] @ u[0:3]
+        yaw = inv[:, 3:4] * u[3]
         total = base + yaw
         safe = np.where(yaw != 0.0, yaw, 1.0)
         cand = np.where((yaw > 0.0) & (total > hi), np.maximum(0.0, (hi - base) / safe), 1.0)

@@ -32,8 +32,10 @@ SPAWN_ROW = 10
 """Vehicles per spawn row."""
 
 
-BATCH_MIN_VEHICLES = 10
-"""From this fleet size on, the batched cascade is cheaper than one scalar cascade each."""
+BATCH_MIN_VEHICLES = 16
+"""From this fleet size on the batched cascade beats one scalar cascade per vehicle: the
+batch pays numpy's per-call cost about 130 times a step whatever the fleet size, the
+scalar cascade some 7 us per vehicle."""
 _NO_TARGET = Target(velocity=(0.0, 0.0, 0.0))
 """Stands in for an idle vehicle in the batch (its motors are not commanded from it)."""
 
