@@ -13,16 +13,19 @@ from contextlib import asynccontextmanager, suppress
 from pathlib import Path
 
 from fastapi import FastAPI
+from fastapi.exceptions import RequestValidationError
 from fastapi.staticfiles import StaticFiles
 
 from missions.allocators import allocator_names
 from policies import make_controller
 from server.api import live, missions, plans, vehicles
+from server.errors import SubmissionError, submission_error_response, validation_error_response
 from server.mavlink.commands import Commander
 from server.mavlink.link import MavlinkLink
-from server.mavlink.tlog import TlogWriter, tlog_path
+from server.mavlink.tlog import TlogWriter
 from server.mavlink.vehicles import VehicleRegistry
-from server.service import MissionService, SubmissionError, submission_error_response
+from server.planning import PlanningPool
+from server.service import MissionService
 from server.settings import Settings
 from server.storage import Store
 
@@ -44,7 +47,13 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         link = MavlinkLink(settings.system_id, settings.component_id)
         registry = VehicleRegistry()
         link.handlers.append(registry.handle)
-        tlog = TlogWriter(tlog_path(settings.data_dir)) if settings.tlog else None
+        tlog = None
+        if settings.tlog:
+            tlog = TlogWriter(
+                settings.data_dir / "tlogs",
+                int(settings.tlog_max_mb * 1e6),
+                settings.tlog_keep_days * 86400.0,
+            )
         if tlog is not None:
             link.handlers.append(tlog)
         await link.open(settings.mavlink)
@@ -55,12 +64,17 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             settings.command_retries,
             settings.command_wait_max_s,
         )
+        planner = PlanningPool(
+            settings.plan_workers, settings.plan_queue, settings.plan_time_limit_s
+        )
+        make_controller(settings.controller, settings.near_miss_m)  # a bad one fails at start
         service = MissionService(
             settings,
             store,
             registry,
             commander,
-            make_controller(settings.controller, settings.near_miss_m),
+            lambda: make_controller(settings.controller, settings.near_miss_m),
+            planner,
         )
         log.info("controller: %s", settings.controller)
         app.state.settings, app.state.registry, app.state.service = settings, registry, service
@@ -73,6 +87,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             with suppress(asyncio.CancelledError):
                 await beat
             await service.stop()
+            planner.close()
             link.close()
             if tlog is not None:
                 tlog.close()
@@ -85,6 +100,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         description="MAVLink swarm mission server: submit missions, watch them flown.",
     )
     app.add_exception_handler(SubmissionError, submission_error_response)
+    app.add_exception_handler(RequestValidationError, validation_error_response)
     app.include_router(missions.router, prefix="/api/v1")
     app.include_router(vehicles.router, prefix="/api/v1")
     app.include_router(plans.router, prefix="/api/v1")

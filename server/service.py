@@ -3,44 +3,42 @@
 The API calls only this. A submission is checked (bounds, connected vehicles,
 allocator), planned and stored in one step; anything that fails before the
 store commits leaves nothing behind.
+
+Several missions fly at once on disjoint sets of vehicles, each with its own
+executor and controller: a submission naming a vehicle that another mission
+holds (planned, running or paused), or one being planned, answers 409. This
+rather than a queue: a mission is planned from the vehicles' live positions,
+which a queued mission would only learn when its turn came, and a client that
+wants to wait can retry on 409. A finished mission leaves memory once stored.
 """
 
 from __future__ import annotations
 
 import asyncio
 import logging
+from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
-from fastapi.responses import JSONResponse
-
-from missions.allocators import allocate, allocator_names
-from missions.model import Mission
+from missions.allocators import allocator_names
+from missions.model import Mission, Target
+from missions.plan import Plan
 from policies.base import Controller
+from server.errors import SubmissionError, submission_error_response
 from server.execution.executor import Executor, cancel_and_wait
+from server.execution.lifecycle import ACTIVE, FINAL, IllegalTransition, MissionState
 from server.execution.progress import MissionProgress
+from server.execution.reallocation import Reallocator
 from server.mavlink.commands import Commander
 from server.mavlink.vehicles import VehicleRegistry
+from server.planning import PlanningPool
 from server.settings import Settings
 from server.storage import Store
+from server.validation import require_finite
+
+__all__ = ["MissionService", "SubmissionError", "submission_error_response", "require_allocator"]
 
 log = logging.getLogger(__name__)
-
-SHUTDOWN_LAND_S = 20.0
-"""How long a shutdown waits for the vehicles it told to land to report disarmed [s wall].
-
-Long enough for a landing from take-off altitude at real time; a real vehicle
-goes on landing by itself if the wait ends first.
-"""
-
-
-class SubmissionError(Exception):
-    """A submission that cannot be accepted; ``status`` is the HTTP code to answer with."""
-
-    def __init__(self, status: int, message: str, loc: list[str | int] | None = None) -> None:
-        super().__init__(message)
-        self.status = status
-        self.message = message
-        self.loc = loc or []
 
 
 def require_allocator(method: str) -> None:
@@ -53,17 +51,21 @@ def require_allocator(method: str) -> None:
         )
 
 
-def submission_error_response(_request: object, exc: Exception) -> JSONResponse:
-    """The HTTP answer to a :class:`SubmissionError`, in FastAPI's error shape for 422."""
-    assert isinstance(exc, SubmissionError)
-    detail: object = exc.message
-    if exc.status == 422:
-        detail = [{"loc": exc.loc, "msg": exc.message, "type": "value_error"}]
-    return JSONResponse(status_code=exc.status, content={"detail": detail})
+@dataclass
+class Flight:
+    """One mission the server holds: what was planned, how it goes, who flies it."""
+
+    mission: Mission
+    progress: MissionProgress
+    executor: Executor
+    task: asyncio.Task[None] | None = None
+
+
+ACTIONS = {"pause": "paused", "resume": "resumed", "abort": "aborted"}
 
 
 class MissionService:
-    """Owns the live missions and the one executor that flies them."""
+    """Owns the live missions, one executor each."""
 
     def __init__(
         self,
@@ -71,16 +73,26 @@ class MissionService:
         store: Store,
         registry: VehicleRegistry,
         commander: Commander,
-        controller: Controller,
+        controllers: Callable[[], Controller],
+        planner: PlanningPool,
     ) -> None:
         self.settings = settings
+        self.planner = planner
         self.store = store
         self.registry = registry
-        self.executor = Executor(settings, registry, commander, controller, self.record_event)
-        self.live: dict[int, MissionProgress] = {}
-        self._flying: asyncio.Task[None] | None = None
-        self._flown: MissionProgress | None = None
+        self.commander = commander
+        self.controllers = controllers
+        self.flights: dict[int, Flight] = {}
+        self._reserved: set[int] = set()
+        """Vehicles named by a submission that is being planned."""
+        self._flown: set[int] = set()
+        """Vehicles that failed in a finished mission (landed at shutdown if still armed)."""
         self._stopping: asyncio.Task[None] | None = None
+
+    @property
+    def live(self) -> dict[int, MissionProgress]:
+        """Progress of every mission in memory (not yet finished and stored)."""
+        return {k: f.progress for k, f in self.flights.items()}
 
     def check_bounds(self, mission: Mission) -> None:
         """Reject targets outside the configured flight area (422, naming the target)."""
@@ -102,22 +114,75 @@ class MissionService:
                     ["body", "targets", i, "position"],
                 )
 
+    def held_vehicles(self) -> dict[int, int]:
+        """Vehicle id -> the mission holding it (planned, running or paused)."""
+        return {
+            k: mission_id
+            for mission_id, f in self.flights.items()
+            if f.progress.status in ACTIVE
+            for k in f.progress.vehicles
+        }
+
+    def idle_vehicles(self) -> list[int]:
+        """Connected vehicles with a position that no mission holds or is being planned for."""
+        held = self.held_vehicles()
+        return [
+            v.system_id
+            for v in self.registry.alive(self.settings.vehicle_timeout_s)
+            if v.position is not None and v.system_id not in held
+            and v.system_id not in self._reserved
+        ]  # fmt: skip
+
     async def submit(
         self, mission: Mission, method: str | None, seed: int
     ) -> tuple[int, dict[str, Any]]:
         """Plan and store ``mission``, then start flying it; returns (id, plan JSON).
 
-        The allocator runs in a worker thread so telemetry keeps flowing while it plans.
+        The allocator runs in the planning pool, so the control tick keeps its period.
         """
         method = method or self.settings.default_allocator
         self._refuse_if_stopping()
         require_allocator(method)
+        require_finite(mission)
         self.check_bounds(mission)
-        if self._busy():
-            raise SubmissionError(409, "a mission is already flying; wait for it to finish")
+        planned = self._on_live_fleet(mission)
+        ids = {v.id for v in mission.vehicles}
+        self._reserved |= ids
+        try:
+            plan = await self.planner.plan(planned, method, seed)
+            self._refuse_if_stopping()  # again: the server may have been told to stop meanwhile
+            mission_id = self.store.add_mission(
+                mission.name,
+                method,
+                mission.model_dump(mode="json"),
+                plan.model_dump(mode="json"),
+                {},
+            )
+            progress = MissionProgress.from_plan(mission_id, planned, plan)
+            flight = Flight(planned, progress, self._executor(method, seed))
+            self.flights[mission_id] = flight
+        finally:
+            self._reserved -= ids
+        self.record_event(progress, "planned", None, None, f"{method}, {len(plan.routes)} routes")
+        flight.task = asyncio.get_running_loop().create_task(self._fly(flight))
+        return mission_id, plan.model_dump(mode="json")
+
+    def _on_live_fleet(self, mission: Mission) -> Mission:
+        """``mission`` with the vehicles' live positions; 409 for any not free to fly it."""
         alive = {v.system_id: v for v in self.registry.alive(self.settings.vehicle_timeout_s)}
         if not alive:
             raise SubmissionError(409, "no vehicle is connected")
+        held = self.held_vehicles()
+        taken = {v.id: held[v.id] for v in mission.vehicles if v.id in held}
+        if taken:
+            which = ", ".join(
+                f"vehicle {k} is flying mission {m} ({self.flights[m].progress.status.value})"
+                for k, m in sorted(taken.items())
+            )
+            raise SubmissionError(409, which)
+        planning = sorted(v.id for v in mission.vehicles if v.id in self._reserved)
+        if planning:
+            raise SubmissionError(409, f"vehicles {planning} are named by a mission being planned")
         missing = [
             v.id for v in mission.vehicles if v.id not in alive or alive[v.id].position is None
         ]
@@ -125,49 +190,124 @@ class MissionService:
             raise SubmissionError(
                 409, f"vehicles {missing} are not connected (connected: {sorted(alive) or 'none'})"
             )
-        planned = mission.with_positions(
+        return mission.with_positions(
             {k: s.position for k, s in alive.items() if s.position}, override=True
         )
-        plan = await asyncio.to_thread(
-            allocate, planned, method, seed=seed, time_limit_s=self.settings.plan_time_limit_s
+
+    def _executor(self, method: str, seed: int) -> Executor:
+        budget = self.settings.replan_time_limit_s
+
+        async def replan(sub: Mission) -> Plan:
+            return await self.planner.plan(sub, method, seed, budget)
+
+        return Executor(
+            self.settings,
+            self.registry,
+            self.commander,
+            self.controllers(),
+            self.record_event,
+            replan,
         )
-        self._refuse_if_stopping()  # again: the server may have been told to stop meanwhile
-        if self._busy():  # again: another submission may have started while this one planned
-            raise SubmissionError(409, "a mission is already flying; wait for it to finish")
-        mission_id = self.store.add_mission(
-            mission.name, method, mission.model_dump(mode="json"), plan.model_dump(mode="json"), {}
-        )
-        progress = MissionProgress.from_plan(mission_id, planned, plan)
-        self.live[mission_id] = progress
-        self.store.update(mission_id, progress=progress.snapshot())
-        self._flown = progress
-        self._flying = asyncio.get_running_loop().create_task(self._fly(planned, progress))
-        return mission_id, plan.model_dump(mode="json")
 
     def _refuse_if_stopping(self) -> None:
         if self._stopping is not None:
             raise SubmissionError(503, "the server is shutting down")
 
-    def _busy(self) -> bool:
-        return self._flying is not None and not self._flying.done()
-
-    async def _fly(self, mission: Mission, progress: MissionProgress) -> None:
+    async def _fly(self, flight: Flight) -> None:
+        progress = flight.progress
         try:
-            await self.executor.fly(mission, progress)
+            await flight.executor.fly(flight.mission, progress)
         except asyncio.CancelledError:
-            progress.status = "interrupted"
+            if progress.status not in FINAL:
+                progress.status = MissionState.INTERRUPTED
             raise
         except Exception as exc:
             log.exception("mission %d failed", progress.mission_id)
-            progress.status = "failed"
+            progress.status = MissionState.FAILED
             progress.detail = f"internal error: {exc}"
         finally:
-            self.store.update(
-                progress.mission_id,
-                status=progress.status,
-                progress=progress.snapshot(),
-                results=progress.results(),
+            self._save(progress)
+        self._flown |= {k for k, v in progress.vehicles.items() if v.phase == "failed"}
+        self.flights.pop(progress.mission_id, None)  # stored: it leaves memory
+
+    def _save(self, progress: MissionProgress) -> None:
+        self.store.update(
+            progress.mission_id,
+            status=progress.status.value,
+            progress=progress.snapshot(),
+            results=progress.results(),
+        )
+
+    def control(self, mission_id: int, action: str) -> dict[str, Any]:
+        """Pause, resume or abort a mission; 404 unknown, 409 naming the state if illegal."""
+        flight = self.flights.get(mission_id)
+        if flight is None:
+            return self._control_stored(mission_id, action)
+        progress = flight.progress
+        if flight.executor.aborting:
+            raise SubmissionError(409, f"mission {mission_id} is being aborted")
+        try:
+            getattr(flight.executor, action)(progress)
+        except IllegalTransition as exc:
+            raise SubmissionError(
+                409, f"mission {mission_id} is {exc.current.value}: it cannot be {ACTIONS[action]}"
+            ) from None
+        self.store.update(mission_id, status=progress.status.value, progress=progress.snapshot())
+        return self.view(mission_id) or {}
+
+    def add_target(self, mission_id: int, target: Target) -> list[str]:
+        """Add a target and its task chain to a flying mission; returns the new task ids."""
+        ids = self._reallocator(mission_id).add_target(target)
+        self._save(self.flights[mission_id].progress)
+        return ids
+
+    def cancel_task(self, mission_id: int, task_id: str) -> list[str]:
+        """Cancel an open task of a flying mission (and the rest of its chain)."""
+        chain = self._reallocator(mission_id).cancel_task(task_id)
+        self._save(self.flights[mission_id].progress)
+        return chain
+
+    def _reallocator(self, mission_id: int) -> Reallocator:
+        flight = self.flights.get(mission_id)
+        if flight is None:
+            row = self.store.mission(mission_id)
+            if row is None:
+                raise SubmissionError(404, f"no mission {mission_id}")
+            raise SubmissionError(409, f"mission {mission_id} is {row.status}: its tasks are fixed")
+        status = flight.progress.status
+        realloc = flight.executor.realloc
+        if status not in (MissionState.RUNNING, MissionState.PAUSED) or realloc is None:
+            raise SubmissionError(409, f"mission {mission_id} is {status.value}: not flying yet")
+        if flight.executor.aborting:
+            raise SubmissionError(409, f"mission {mission_id} is being aborted")
+        return realloc
+
+    def _control_stored(self, mission_id: int, action: str) -> dict[str, Any]:
+        """A mission not in memory: finished, or interrupted by a previous run."""
+        row = self.store.mission(mission_id)
+        if row is None:
+            raise SubmissionError(404, f"no mission {mission_id}")
+        state = MissionState(row.status)
+        if state is MissionState.INTERRUPTED and action == "abort":
+            self._abort_interrupted(mission_id, row.plan)
+            return self.view(mission_id) or {}
+        if state is MissionState.INTERRUPTED and action == "resume":
+            raise SubmissionError(
+                409, f"mission {mission_id} is interrupted: resuming it is not supported yet"
             )
+        raise SubmissionError(
+            409, f"mission {mission_id} is {state.value}: it cannot be {ACTIONS[action]}"
+        )
+
+    def _abort_interrupted(self, mission_id: int, plan: dict[str, Any]) -> None:
+        """Abort a mission a previous run left: LAND its vehicles that are still armed."""
+        ids = [int(r["vehicle_id"]) for r in plan.get("routes", [])]
+        up = [k for k in ids if (v := self.registry.vehicles.get(k)) is not None and v.armed]
+        for k in up:
+            task = asyncio.get_running_loop().create_task(self.commander.land(k))
+            task.add_done_callback(_log_failure)
+        self.store.add_event(mission_id, 0.0, "aborted", None, None, f"landing {up}")
+        self.store.update(mission_id, status=MissionState.ABORTED.value)
 
     def record_event(
         self,
@@ -181,7 +321,9 @@ class MissionService:
         self.store.add_event(
             progress.mission_id, progress.time_s, kind, vehicle_id, task_id, detail
         )
-        self.store.update(progress.mission_id, status=progress.status, progress=progress.snapshot())
+        self.store.update(
+            progress.mission_id, status=progress.status.value, progress=progress.snapshot()
+        )
 
     def view(self, mission_id: int) -> dict[str, Any] | None:
         """A mission as the API serves it: stored record, with live progress if flying."""
@@ -190,7 +332,7 @@ class MissionService:
             return None
         live = self.live.get(mission_id)
         progress = live.snapshot() if live is not None else row.progress
-        status = live.status if live is not None else row.status
+        status = live.status.value if live is not None else row.status
         return {
             "id": row.id,
             "name": row.name,
@@ -203,7 +345,7 @@ class MissionService:
         }
 
     def begin_stop(self) -> asyncio.Task[None]:
-        """Start the shutdown (idempotent): refuse new missions, stop the one in flight, land.
+        """Start the shutdown (idempotent): refuse new missions, stop those in flight, land.
 
         Called on the event loop as soon as a stop signal arrives, and awaited by the
         app's lifespan on its way out.
@@ -217,23 +359,39 @@ class MissionService:
         await asyncio.shield(self.begin_stop())
 
     async def _stop(self) -> None:
-        """Cancel the flight first (no arm or take-off is sent after it), then land what flies.
+        """Cancel planning and the flights first (nothing arms or takes off after), then land.
 
-        A mission cut short is stored as interrupted, with the vehicles' phases after
-        landing; after a finished one only a vehicle still armed (say, one that failed
-        in the air) is told to land.
+        Missions cut short are stored as interrupted, with the vehicles' phases after
+        landing (or holding, by ``shutdown_action``). A vehicle still armed from a
+        finished mission (say, one that failed in the air) is told to land too.
         """
-        progress = self._flown
-        if progress is None:
-            return
-        if self._flying is not None:
-            await cancel_and_wait([self._flying])
-        still_up = await self.executor.land_all(progress, SHUTDOWN_LAND_S)
-        if still_up:
-            log.warning("vehicles %s still armed after %.0f s", still_up, SHUTDOWN_LAND_S)
-        self.store.update(
-            progress.mission_id,
-            status=progress.status,
-            progress=progress.snapshot(),
-            results=progress.results(),
-        )
+        await asyncio.to_thread(self.planner.close)  # a plan in hand answers 503 at once
+        flights = list(self.flights.values())
+        await cancel_and_wait([f.task for f in flights if f.task is not None])
+        covered = {k for f in flights for k in f.progress.vehicles}
+        strays = [k for k in sorted(self._flown - covered) if self._armed(k)]
+        if self.settings.shutdown_action == "hold":
+            await asyncio.gather(*(f.executor.hold_all(f.progress) for f in flights))
+        else:
+            wait_s = self.settings.shutdown_wait_s
+            strays_down = asyncio.gather(
+                *(self.commander.land(k) for k in strays), return_exceptions=True
+            )
+            results = await asyncio.gather(
+                *(f.executor.land_all(f.progress, wait_s) for f in flights)
+            )
+            await strays_down
+            still_up = sorted(k for r in results for k in r)
+            if still_up:
+                log.warning("vehicles %s still armed after %.0f s", still_up, wait_s)
+        for f in flights:
+            self._save(f.progress)
+
+    def _armed(self, sysid: int) -> bool:
+        state = self.registry.vehicles.get(sysid)
+        return state is not None and state.armed
+
+
+def _log_failure(task: asyncio.Task[None]) -> None:
+    if not task.cancelled() and task.exception() is not None:
+        log.warning("%s", task.exception())

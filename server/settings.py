@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import tomllib
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from pydantic import Field, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
@@ -56,7 +56,35 @@ class Settings(BaseSettings):
     bound_horizontal_m: float = Field(1000.0, gt=0, description="|x|, |y| limit for targets [m].")
     bound_alt_min_m: float = Field(2.0, ge=0, description="Lowest target altitude [m].")
     bound_alt_max_m: float = Field(120.0, gt=0, description="Highest target altitude [m].")
-    plan_time_limit_s: float = Field(5.0, gt=0, description="Allocator wall-time budget [s].")
+    plan_time_limit_s: float = Field(
+        5.0,
+        gt=0,
+        allow_inf_nan=False,
+        description="Allocator wall-time budget, and the most any plan request gets [s].",
+    )
+    replan_time_limit_s: float = Field(
+        1.0,
+        gt=0,
+        allow_inf_nan=False,
+        description="Allocator budget for a re-plan in flight (a vehicle lost, tasks added or "
+        "cancelled) [s].",
+    )
+    plan_workers: int = Field(2, ge=1, le=64, description="Planning worker processes.")
+    plan_queue: int = Field(
+        4, ge=0, description="Plan requests that may wait for a worker; beyond it, 429."
+    )
+    shutdown_action: Literal["land", "hold"] = Field(
+        "land",
+        description="What a server stopping mid-mission tells its flying vehicles: land where "
+        "they are, or hold there (LOITER) for a ground station or a later resume.",
+    )
+    shutdown_wait_s: float = Field(
+        20.0,
+        ge=0,
+        allow_inf_nan=False,
+        description="How long a stopping server waits for the vehicles it told to land to "
+        "report disarmed [s, wall]; a real vehicle goes on landing by itself.",
+    )
     default_allocator: str = Field(
         "hungarian", description="Allocator used when a mission names none."
     )
@@ -73,6 +101,12 @@ class Settings(BaseSettings):
         "centre]; the PPO policy keeps its spacing by it (1.5 for quads, 0.3 for nano quads).",
     )
     tlog: bool = Field(True, description="Record inbound MAVLink to data_dir/tlogs/*.tlog.")
+    tlog_max_mb: float = Field(
+        100.0, gt=0, allow_inf_nan=False, description="Start a new .tlog past this size [MB]."
+    )
+    tlog_keep_days: float = Field(
+        14.0, gt=0, allow_inf_nan=False, description="Delete .tlog files older than this [days]."
+    )
     log_style: str = Field("plain", pattern="^(plain|json)$", description="Log line format.")
 
     @field_validator("controller")

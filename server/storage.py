@@ -3,7 +3,9 @@
 Each submission is stored in one transaction together with its plan, so a
 rejected or failed submission leaves nothing half-stored. Missions that were
 flying when the server stopped are marked ``interrupted`` at the next start:
-nothing a client submitted is lost.
+nothing a client submitted is lost. SQLite runs in WAL mode (readers never wait
+for the writer thread), and the schema's version is recorded in the database
+and checked at start: a database from another version is refused, not misread.
 """
 
 from __future__ import annotations
@@ -13,8 +15,25 @@ import json
 from pathlib import Path
 from typing import Any
 
-from sqlalchemy import JSON, DateTime, Float, ForeignKey, Integer, String, create_engine, select
+from sqlalchemy import (
+    JSON,
+    DateTime,
+    Float,
+    ForeignKey,
+    Integer,
+    String,
+    create_engine,
+    event,
+    select,
+)
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, sessionmaker
+
+SCHEMA_VERSION = 1
+"""Version of the tables below; bump it (and migrate) on any change to them."""
+
+
+class SchemaError(RuntimeError):
+    """The database was written by a server with another schema version."""
 
 
 class Base(DeclarativeBase):
@@ -42,6 +61,12 @@ class MissionRow(Base):
     )
 
 
+class SchemaRow(Base):
+    __tablename__ = "schema_version"
+
+    version: Mapped[int] = mapped_column(Integer, primary_key=True)
+
+
 class EventRow(Base):
     __tablename__ = "events"
 
@@ -61,8 +86,22 @@ class Store:
         if url.startswith("sqlite:///"):
             Path(url.removeprefix("sqlite:///")).parent.mkdir(parents=True, exist_ok=True)
         self.engine = create_engine(url, json_serializer=lambda o: json.dumps(o, default=str))
+        if url.startswith("sqlite"):
+            event.listen(self.engine, "connect", _sqlite_wal)
         Base.metadata.create_all(self.engine)
         self.sessions = sessionmaker(self.engine, expire_on_commit=False)
+        self._check_schema()
+
+    def _check_schema(self) -> None:
+        with self.sessions.begin() as s:
+            versions = list(s.scalars(select(SchemaRow.version)))
+            if not versions:
+                s.add(SchemaRow(version=SCHEMA_VERSION))
+            elif versions != [SCHEMA_VERSION]:
+                raise SchemaError(
+                    f"database schema version {versions} but this server uses "
+                    f"{SCHEMA_VERSION}: use another database_url or data_dir"
+                )
 
     def mark_interrupted(self) -> int:
         """Missions left flying by a previous run become ``interrupted``; returns how many."""
@@ -145,3 +184,11 @@ class Store:
 
     def close(self) -> None:
         self.engine.dispose()
+
+
+def _sqlite_wal(connection: Any, _record: Any) -> None:
+    """WAL journal: readers do not wait for the writer; NORMAL sync is safe with it."""
+    cursor = connection.cursor()
+    cursor.execute("PRAGMA journal_mode=WAL")
+    cursor.execute("PRAGMA synchronous=NORMAL")
+    cursor.close()

@@ -294,13 +294,14 @@ def _fly(
     deadline = time.monotonic() + args.timeout
     alive = partial(_check_children, children, data_dir)
     with httpx.Client(base_url=base, timeout=10.0) as client:
-        _wait_for(lambda: client.get("/health").status_code == 200, 60, "the server", alive)
+        _wait_for(lambda: _ready(client), 120, "the server and its planner", alive)
         print(f"web view: http://127.0.0.1:{args.http_port}/", file=sys.stderr)
         _wait_for(lambda: _connected(client) >= n, 60, f"{n} vehicles to connect", alive)
         reply = client.post(
             "/missions",
             params={"method": args.method, "seed": args.seed},
             json=mission.model_dump(mode="json", exclude_none=True),
+            timeout=120.0,  # planning: the server's plan_time_limit_s, and a loaded machine
         )
         if reply.status_code != 201:
             raise RuntimeError(f"mission rejected ({reply.status_code}): {reply.text}")
@@ -309,6 +310,11 @@ def _fly(
     print(format_results(view))
     print(f"logs, database and telemetry log: {data_dir}", file=sys.stderr)
     return 0 if view["status"] == "completed" else 1
+
+
+def _ready(client: httpx.Client) -> bool:
+    reply = client.get("/health")
+    return reply.status_code == 200 and reply.json().get("planner") == "ready"
 
 
 def _connected(client: httpx.Client) -> int:
@@ -349,7 +355,7 @@ def _follow(
                 refresh=False,
             )
             bar.update(p["tasks_done"] - bar.n)
-            if view["status"] not in ("planned", "running"):
+            if view["status"] not in ("planned", "running", "paused"):
                 bar.refresh()
                 return view
             if time.monotonic() > deadline:

@@ -1,4 +1,4 @@
-"""``/missions``: submit a mission, read its state, progress and results, follow its events."""
+"""``/missions``: submit a mission, read it, pause / resume / abort it, follow its events."""
 
 from __future__ import annotations
 
@@ -7,12 +7,15 @@ import json
 from collections.abc import AsyncIterator
 from typing import Any
 
-from fastapi import APIRouter, HTTPException, Query
+from fastapi import APIRouter, HTTPException, Query, Request
+from fastapi.exceptions import RequestValidationError
 from fastapi.responses import StreamingResponse
-from pydantic import BaseModel
+from pydantic import BaseModel, ValidationError
 
-from missions.model import Mission
+from missions.model import Mission, Target
 from server.api.deps import ServiceDep
+from server.errors import SubmissionError
+from server.execution.lifecycle import ACTIVE
 
 router = APIRouter(prefix="/missions", tags=["missions"])
 
@@ -25,16 +28,83 @@ class MissionCreated(BaseModel):
     plan: dict[str, Any]
 
 
-@router.post("", status_code=201, response_model=MissionCreated)
+SUBMISSION_BODY = {
+    "requestBody": {
+        "required": True,
+        "description": "A mission (see the Mission schema). ``vehicles`` may be left out or "
+        "empty: the mission then takes every connected vehicle no other mission holds.",
+        "content": {"application/json": {"schema": {"$ref": "#/components/schemas/Mission"}}},
+    }
+}
+
+
+@router.post("", status_code=201, response_model=MissionCreated, openapi_extra=SUBMISSION_BODY)
 async def submit_mission(
-    mission: Mission,
+    request: Request,
     service: ServiceDep,
     method: str | None = Query(None, description="Allocator name (see GET /allocators)."),
     seed: int = Query(0, description="Seed for randomised allocators."),
 ) -> MissionCreated:
-    """Validate, plan and start flying a mission."""
+    """Validate, plan and start flying a mission; 409 if a vehicle it names is held."""
+    mission = _parse_submission(await request.body(), service.idle_vehicles())
     mission_id, plan = await service.submit(mission, method, seed)
     return MissionCreated(id=mission_id, status="running", plan=plan)
+
+
+def _parse_submission(body: bytes, idle: list[int]) -> Mission:
+    """The submitted mission; without vehicles, the idle ones (422s as FastAPI words them)."""
+    try:
+        data = json.loads(body)
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise RequestValidationError(
+            [{"type": "json_invalid", "loc": ["body"], "msg": f"invalid JSON: {exc}"}]
+        ) from None
+    if isinstance(data, dict) and not data.get("vehicles"):
+        if not idle:
+            raise SubmissionError(409, "the mission names no vehicles and none is idle")
+        data = {**data, "vehicles": [{"id": k} for k in idle]}
+    try:
+        return Mission.model_validate(data)
+    except ValidationError as exc:
+        raise RequestValidationError(
+            [{**e, "loc": ["body", *e["loc"]]} for e in exc.errors(include_url=False)]
+        ) from None
+
+
+class TasksChanged(BaseModel):
+    """Task ids added or cancelled."""
+
+    tasks: list[str]
+
+
+@router.post("/{mission_id}/tasks", status_code=201, response_model=TasksChanged)
+async def add_tasks(mission_id: int, target: Target, service: ServiceDep) -> TasksChanged:
+    """Add a target and its task chain to a flying mission; its open tasks are re-planned."""
+    return TasksChanged(tasks=service.add_target(mission_id, target))
+
+
+@router.delete("/{mission_id}/tasks/{task_id:path}", response_model=TasksChanged)
+async def cancel_task(mission_id: int, task_id: str, service: ServiceDep) -> TasksChanged:
+    """Cancel a task not yet started (and the rest of its chain); 409 once started."""
+    return TasksChanged(tasks=service.cancel_task(mission_id, task_id))
+
+
+@router.post("/{mission_id}/pause")
+async def pause_mission(mission_id: int, service: ServiceDep) -> dict[str, Any]:
+    """Hold the mission's airborne vehicles where they are; 409 unless running."""
+    return service.control(mission_id, "pause")
+
+
+@router.post("/{mission_id}/resume")
+async def resume_mission(mission_id: int, service: ServiceDep) -> dict[str, Any]:
+    """Fly on from where the mission was paused; 409 unless paused."""
+    return service.control(mission_id, "resume")
+
+
+@router.post("/{mission_id}/abort")
+async def abort_mission(mission_id: int, service: ServiceDep) -> dict[str, Any]:
+    """Cancel every unfinished task; the vehicles fly home and land. 409 once finished."""
+    return service.control(mission_id, "abort")
 
 
 @router.get("")
@@ -44,7 +114,7 @@ async def list_missions(service: ServiceDep) -> list[dict[str, Any]]:
         {
             "id": r.id,
             "name": r.name,
-            "status": service.live[r.id].status if r.id in service.live else r.status,
+            "status": service.live[r.id].status.value if r.id in service.live else r.status,
             "method": r.method,
         }
         for r in service.store.missions()
@@ -90,7 +160,7 @@ async def mission_events(
                     + "\n\n"
                 )
             live = service.live.get(mission_id)
-            if not follow or live is None or live.status not in ("planned", "running"):
+            if not follow or live is None or live.status not in ACTIVE:
                 return
             await asyncio.sleep(0.5)
 

@@ -7,7 +7,7 @@ from typing import Any
 from fastapi import APIRouter
 
 from missions.allocators import allocator_names
-from server.api.deps import RegistryDep, SettingsDep
+from server.api.deps import RegistryDep, ServiceDep, SettingsDep
 from server.mavlink.vehicles import VehicleRegistry
 from server.settings import Settings
 
@@ -33,5 +33,6 @@ async def list_allocators() -> list[str]:
 
 
 @router.get("/health")
-async def health() -> dict[str, str]:
-    return {"status": "ok"}
+async def health(service: ServiceDep) -> dict[str, str]:
+    """``status`` ok once serving; ``planner`` ready once its workers have started."""
+    return {"status": "ok", "planner": "ready" if service.planner.ready else "starting"}

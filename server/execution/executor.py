@@ -28,13 +28,16 @@ from typing import Any
 import numpy as np
 
 from missions.model import Mission
+from missions.plan import Plan
 from policies.base import Controller, FleetObservation
+from server.execution.lifecycle import MissionState, check
 from server.execution.progress import (
     TERMINAL_PHASES,
     MissionProgress,
     TaskProgress,
     VehicleProgress,
 )
+from server.execution.reallocation import Planner, Reallocator
 from server.execution.separation import SeparationMonitor
 from server.mavlink.commands import Commander, CommandError
 from server.mavlink.vehicles import VehicleRegistry
@@ -54,7 +57,13 @@ EventSink = Callable[[MissionProgress, str, int | None, str | None, str], None]
 
 
 class Executor:
-    """Flies one mission at a time over MAVLink."""
+    """Flies one mission over MAVLink; the service may pause, resume or abort it meanwhile.
+
+    Pause holds the mission's airborne vehicles where they are (LOITER; a vehicle
+    still taking off finishes its climb first); resume hands them back to GUIDED.
+    Abort cancels every unfinished task and flies each vehicle home to land, as a
+    finished route does; a vehicle not yet airborne stays on the ground.
+    """
 
     def __init__(
         self,
@@ -63,29 +72,45 @@ class Executor:
         commander: Commander,
         controller: Controller,
         on_event: EventSink,
+        planner: Planner | None = None,
     ) -> None:
         self.settings = settings
+        self.planner = planner
+        """Plans a sub-mission with the mission's allocator (re-allocation in flight)."""
+        self.realloc: Reallocator | None = None
+        self._hb_mark: dict[int, float] = {}
+        """Per vehicle, the heartbeat count when the server last put it in GUIDED, armed:
+        only a later heartbeat says what the vehicle's mode and arming are since."""
         self.registry = registry
         self.commander = commander
         self.controller = controller
         self.on_event = on_event
         self._pending: set[asyncio.Task[None]] = set()
+        self._preflights: dict[int, asyncio.Task[None]] = {}
+        self._held: set[int] = set()
+        self.paused = False
+        self.aborting = False
+        self._mission: Mission | None = None
+        self._paused_s = 0.0
+        """Vehicle time spent paused, not counted against the mission timeout [s]."""
 
     async def fly(self, mission: Mission, progress: MissionProgress) -> None:
-        """Fly ``mission`` to the end (completed, failed or timed out), updating ``progress``."""
+        """Fly ``mission`` to the end (completed, aborted, failed or timed out)."""
         wall0 = time.monotonic()
-        progress.status = "running"
+        self._mission = mission
+        self.realloc = self._reallocator(mission, progress)
         progress.controller = self.controller.name
         progress.separation = SeparationMonitor(self.settings.near_miss_m)
         self.controller.reset()
-        self._event(progress, "started", None, None, f"{len(progress.vehicles)} vehicles")
+        self._set_state(progress, MissionState.RUNNING, f"{len(progress.vehicles)} vehicles")
         for v in progress.vehicles.values():
             if v.phase == "preflight":
-                self._spawn(self._preflight(mission, progress, v))
-        last_tick = -math.inf
+                self._preflights[v.vehicle_id] = self._spawn(self._preflight(mission, progress, v))
+        wake = self.registry.position_event()
+        last_tick = last_now = -math.inf
         try:
             while not progress.finished():
-                await self._wait_telemetry()
+                await self._wait_telemetry(wake)
                 progress.wall_s = time.monotonic() - wall0
                 now = self._fleet_time(progress)
                 self._track(progress)
@@ -94,27 +119,137 @@ class Executor:
                     progress.start_s = now
                     log.info("mission %d starts at vehicle time %.2f s", progress.mission_id, now)
                 progress.time_s = now - progress.start_s
-                if progress.time_s > self.settings.mission_timeout_s:
+                if self.paused:
+                    self._paused_s += max(0.0, now - last_now) if last_now > -math.inf else 0.0
+                last_now = now
+                if progress.time_s - self._paused_s > self.settings.mission_timeout_s:
                     self._fail_remaining(progress, "mission timed out")
                     break
                 if now - last_tick >= 1.0 / self.settings.control_hz - 1e-6:
                     last_tick = now
                     self._tick(mission, progress)
         finally:
+            self.registry.drop_position_event(wake)
+            self.realloc.cancel()
             for task in list(self._pending):
                 task.cancel()
             progress.wall_s = time.monotonic() - wall0
-        ok = progress.done == len(progress.tasks) and all(
-            v.phase in ("landed", "idle") for v in progress.vehicles.values()
+        self._finish(progress)
+
+    def _reallocator(self, mission: Mission, progress: MissionProgress) -> Reallocator:
+        async def plan(sub: Mission) -> Plan:
+            if self.planner is None:
+                raise RuntimeError("no planner to re-allocate with")
+            return await self.planner(sub)
+
+        def event(kind: str, vehicle: int | None, task: str | None, detail: str) -> None:
+            self._event(progress, kind, vehicle, task, detail)
+
+        realloc = Reallocator(
+            progress, plan, self._position, event, lambda v: self._restart(progress, v)
         )
-        progress.status = "completed" if ok else "failed"
-        self._event(
-            progress,
-            progress.status,
-            None,
-            None,
-            f"{progress.done}/{len(progress.tasks)} tasks done",
+        realloc.mission = mission
+        return realloc
+
+    def _position(self, sysid: int) -> tuple[float, float, float] | None:
+        state = self.registry.vehicles.get(sysid)
+        return state.position if state is not None else None
+
+    def _restart(self, progress: MissionProgress, v: VehicleProgress) -> None:
+        """``v``'s current task changed under it (a re-plan, a cancel): steer anew."""
+        v.aim, v.hold_since_s = None, None
+        if v.phase in ("flying", "returning") and self._mission is not None:
+            v.phase = "flying"
+            self._start_task(self._mission, progress, v)
+
+    def _finish(self, progress: MissionProgress) -> None:
+        ok = all(t.status in ("done", "cancelled") for t in progress.tasks.values())
+        if self.aborting:
+            final = MissionState.ABORTED
+        else:
+            final = MissionState.COMPLETED if ok else MissionState.FAILED
+        self._set_state(
+            progress, final, f"{progress.done}/{len(progress.tasks)} tasks done", force=True
         )
+
+    # --- pause, resume, abort (called by the service on the event loop) -----------------
+
+    def pause(self, progress: MissionProgress) -> None:
+        """Hold every airborne vehicle of the mission where it is (see the class docstring)."""
+        self._set_state(progress, MissionState.PAUSED)
+        self.paused = True
+        for v in progress.vehicles.values():
+            if v.phase in ("flying", "returning"):
+                self._hold(progress, v)
+
+    def resume(self, progress: MissionProgress) -> None:
+        """Hand the held vehicles back to GUIDED and go on where the mission was."""
+        self._set_state(progress, MissionState.RUNNING)
+        self._release(progress)
+
+    def abort(self, progress: MissionProgress) -> None:
+        """Cancel every unfinished task; fly each airborne vehicle home and land it."""
+        check(progress.status, MissionState.ABORTED)
+        self.aborting = True
+        self._event(progress, "aborting", None, None, "vehicles return to their start points")
+        if self.paused:
+            self._release(progress)
+        for task in progress.tasks.values():
+            if task.status not in ("done", "failed", "unassigned", "cancelled"):
+                task.status = "cancelled"
+        for v in progress.vehicles.values():
+            v.cursor = len(v.route)
+            if v.phase == "preflight":
+                self._ground(progress, v)
+            elif v.phase == "flying" and self._mission is not None:
+                self._start_task(self._mission, progress, v)
+
+    def _ground(self, progress: MissionProgress, v: VehicleProgress) -> None:
+        """Abort before take-off: stop the preflight; land (disarm) what was armed."""
+        task = self._preflights.pop(v.vehicle_id, None)
+        if task is not None:
+            task.cancel()
+        if self._armed(v.vehicle_id):
+            v.phase = "landing"
+            self._spawn(self._land(progress, v))
+        else:
+            v.phase = "idle"
+
+    def _hold(self, progress: MissionProgress, v: VehicleProgress) -> None:
+        if v.vehicle_id not in self._held:
+            self._held.add(v.vehicle_id)
+            self._spawn(self._mode(progress, v, "LOITER"))
+
+    def _release(self, progress: MissionProgress) -> None:
+        self.paused = False
+        for k in sorted(self._held):
+            v = progress.vehicles[k]
+            v.hold_since_s = None  # a hold at a task starts over
+            self._hb_mark[k] = math.inf  # until the vehicle confirms GUIDED
+            self._spawn(self._mode(progress, v, "GUIDED"))
+        self._held.clear()
+
+    async def _mode(self, progress: MissionProgress, v: VehicleProgress, mode: str) -> None:
+        try:
+            await self.commander.set_mode(v.vehicle_id, mode)
+        except CommandError as exc:
+            self._event(progress, "command_failed", v.vehicle_id, None, str(exc))
+            return
+        if mode == "GUIDED":
+            self._mark(v.vehicle_id)
+
+    def _mark(self, sysid: int) -> None:
+        state = self.registry.vehicles.get(sysid)
+        self._hb_mark[sysid] = state.heartbeats if state is not None else math.inf
+
+    def _set_state(
+        self, progress: MissionProgress, state: MissionState, detail: str = "", force: bool = False
+    ) -> None:
+        """Change the mission's state (legal changes only, unless ``force``) and record it."""
+        if not force:
+            check(progress.status, state)
+        progress.status = state
+        self._event(progress, state.value, None, None, detail)
 
     # --- lifecycle of one vehicle -------------------------------------------------------
 
@@ -130,6 +265,8 @@ class Executor:
         except CommandError as exc:
             self._vehicle_failed(progress, v, str(exc))
             return
+        self._preflights.pop(sysid, None)
+        self._mark(sysid)
         v.phase = "takeoff"
         v.takeoff_s = self.registry.vehicles[sysid].time_s
         self._event(progress, "takeoff", sysid, None, f"to {mission.takeoff_alt_m:.1f} m")
@@ -153,7 +290,8 @@ class Executor:
         pending = {
             v.vehicle_id: v
             for v in progress.vehicles.values()
-            if v.phase not in ("landed", "idle") or self._armed(v.vehicle_id)
+            if v.phase not in ("landed", "idle", "lost")
+            or (v.phase != "lost" and self._armed(v.vehicle_id))
         }
         if not pending:
             return []
@@ -175,6 +313,29 @@ class Executor:
             await asyncio.gather(*sends.values(), return_exceptions=True)
         return sorted(k for k in sends if self._armed(k))
 
+    async def hold_all(self, progress: MissionProgress, timeout_s: float = 5.0) -> list[int]:
+        """Shutdown by setting: every airborne vehicle of the mission holds where it is (LOITER).
+
+        Like :meth:`land_all`, meant after :meth:`fly` was cancelled. Returns the vehicles
+        that did not confirm within ``timeout_s`` [s wall].
+        """
+        await cancel_and_wait(self._pending)
+        up = sorted(
+            v.vehicle_id
+            for v in progress.vehicles.values()
+            if v.phase in AIRBORNE or self._armed(v.vehicle_id)
+        )
+        sends = [asyncio.ensure_future(self.commander.set_mode(k, "LOITER")) for k in up]
+        done, pending = await asyncio.wait(sends, timeout=timeout_s) if sends else (set(), set())
+        for send in pending:
+            send.cancel()
+        failed = sorted(k for k, send in zip(up, sends, strict=True) if send in pending
+                        or send.exception() is not None)  # fmt: skip
+        held = [k for k in up if k not in failed]
+        if held:
+            self._event(progress, "held", None, None, f"vehicles {held} hold (LOITER)")
+        return failed
+
     def _mark_landed(self, progress: MissionProgress, v: VehicleProgress) -> None:
         if v.phase in AIRBORNE:
             v.phase, v.landed_s = "landed", self.registry.vehicles[v.vehicle_id].time_s
@@ -192,6 +353,9 @@ class Executor:
     # --- the control tick ---------------------------------------------------------------
 
     def _tick(self, mission: Mission, progress: MissionProgress) -> None:
+        if self.paused:
+            self._tick_paused(mission, progress)
+            return
         for v in progress.vehicles.values():
             self._advance_phase(mission, progress, v)
         flying = [v for v in progress.vehicles.values() if v.phase in ("flying", "returning")]
@@ -205,14 +369,31 @@ class Executor:
                 v.vehicle_id, state.time_s, (float(cmd[0]), float(cmd[1]), float(cmd[2]))
             )
 
+    def _tick_paused(self, mission: Mission, progress: MissionProgress) -> None:
+        """Paused: no setpoints; a climb that ends is held; a landing goes on to the ground."""
+        for v in progress.vehicles.values():
+            state = self.registry.vehicles.get(v.vehicle_id)
+            if state is None or state.position is None:
+                continue
+            if v.phase == "takeoff" and state.position[2] >= 0.9 * mission.takeoff_alt_m:
+                v.phase = "flying"
+                self._start_task(mission, progress, v)
+                self._hold(progress, v)
+            elif v.phase == "landing" and not state.armed:
+                v.phase, v.landed_s = "landed", state.time_s
+                self._event(progress, "landed", v.vehicle_id, None, "disarmed")
+
     def _observation(
         self, progress: MissionProgress, flying: list[VehicleProgress], states: list[Any]
     ) -> FleetObservation:
         """The controller's view: the flying vehicles, and every other airborne one to avoid."""
         controlled = {v.vehicle_id for v in flying}
         others = [
-            s for k, s in sorted(self.registry.vehicles.items())
-            if k not in controlled and s.position is not None and s.armed
+            s
+            for k, s in sorted(self.registry.vehicles.items())
+            if k not in controlled
+            and s.position is not None
+            and s.armed
             and s.position[2] >= AVOID_ALT_M
         ]
         unstarted = sum(t.status in ("pending", "waiting") for t in progress.tasks.values())
@@ -327,8 +508,7 @@ class Executor:
 
     # --- bookkeeping ----------------------------------------------------------------------
 
-    async def _wait_telemetry(self) -> None:
-        fresh = self.registry.fresh_position
+    async def _wait_telemetry(self, fresh: asyncio.Event) -> None:
         try:
             await asyncio.wait_for(fresh.wait(), timeout=0.25)
         except TimeoutError:
@@ -361,31 +541,55 @@ class Executor:
                 v.add_track(state.position)
 
     def _check_lost(self, progress: MissionProgress) -> None:
+        """Vehicles gone from the mission: silent, disarmed in the air, or in another's hands.
+
+        A mode other than GUIDED while flying is a ground station or a failsafe
+        (low battery: RTL or LAND) taking the vehicle: the server lets it go. Mode
+        and arming are judged only on a heartbeat heard after the server last put
+        the vehicle in GUIDED, armed: heartbeats come once a second, and UDP drops some.
+        """
         now = time.monotonic()
+        timeout = self.settings.vehicle_timeout_s
         for v in progress.vehicles.values():
             state = self.registry.vehicles.get(v.vehicle_id)
             if v.phase in TERMINAL_PHASES or state is None:
                 continue
-            if now - state.last_seen > self.settings.vehicle_timeout_s:
-                v.phase = "lost"
-                self._fail_tasks(progress, v)
-                self._event(
-                    progress,
-                    "vehicle_lost",
-                    v.vehicle_id,
-                    None,
-                    f"no telemetry for {self.settings.vehicle_timeout_s:.0f} s",
+            fresh = state.heartbeats > self._hb_mark.get(v.vehicle_id, math.inf)
+            in_air = fresh and v.phase in ("flying", "returning")
+            if now - state.last_seen > timeout:
+                self._gone(progress, v, "vehicle_lost", f"no telemetry for {timeout:.0f} s")
+            elif in_air and not state.armed:
+                self._gone(progress, v, "vehicle_lost", "disarmed in the air")
+            elif in_air and v.vehicle_id not in self._held and state.mode != "GUIDED":
+                self._gone(
+                    progress, v, "vehicle_taken", f"switched to {state.mode} by someone else"
                 )
 
     def _vehicle_failed(self, progress: MissionProgress, v: VehicleProgress, why: str) -> None:
-        v.phase = "failed"
-        v.detail = why
-        self._fail_tasks(progress, v)
-        self._event(progress, "vehicle_failed", v.vehicle_id, None, why)
+        self._gone(progress, v, "vehicle_failed", why, phase="failed")
+
+    def _gone(
+        self,
+        progress: MissionProgress,
+        v: VehicleProgress,
+        kind: str,
+        why: str,
+        phase: str = "lost",
+    ) -> None:
+        """``v`` leaves the mission; its unfinished tasks go to the others at once."""
+        v.phase, v.detail = phase, why
+        self._held.discard(v.vehicle_id)
+        self._event(progress, kind, v.vehicle_id, None, why)
+        if self.realloc is not None and not self.aborting:
+            self.realloc.release(v)
+            self.realloc.request(f"vehicle {v.vehicle_id} {kind.removeprefix('vehicle_')}")
+        else:
+            self._fail_tasks(progress, v)
 
     def _fail_tasks(self, progress: MissionProgress, v: VehicleProgress) -> None:
         for task_id in v.route[v.cursor :]:
-            progress.tasks[task_id].status = "failed"
+            if progress.tasks[task_id].status not in ("done", "cancelled"):
+                progress.tasks[task_id].status = "failed"
 
     def _fail_remaining(self, progress: MissionProgress, why: str) -> None:
         progress.detail = why
@@ -414,10 +618,11 @@ class Executor:
         )
         self.on_event(progress, kind, vehicle_id, task_id, detail)
 
-    def _spawn(self, coro: Coroutine[Any, Any, None]) -> None:
+    def _spawn(self, coro: Coroutine[Any, Any, None]) -> asyncio.Task[None]:
         task = asyncio.get_running_loop().create_task(coro)
         self._pending.add(task)
         task.add_done_callback(self._pending.discard)
+        return task
 
 
 async def cancel_and_wait(tasks: Iterable[asyncio.Task[Any]]) -> None:

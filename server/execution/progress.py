@@ -12,6 +12,7 @@ from typing import Any
 
 from missions.model import Mission, Position
 from missions.plan import Plan
+from server.execution.lifecycle import MissionState
 from server.execution.separation import SeparationMonitor
 
 TERMINAL_PHASES = frozenset({"idle", "landed", "lost", "failed"})
@@ -19,7 +20,12 @@ TERMINAL_PHASES = frozenset({"idle", "landed", "lost", "failed"})
 
 @dataclass
 class TaskProgress:
-    """One task's life: pending -> active (vehicle flying to it) -> holding -> done | failed."""
+    """One task's life: pending -> active (vehicle flying to it) -> holding -> done.
+
+    Or ``waiting`` (its predecessor is not done, or the target is occupied),
+    ``failed``, ``cancelled`` (by a client, or an abort), ``unassigned`` (no
+    vehicle can do it).
+    """
 
     task_id: str
     target_id: str
@@ -74,7 +80,7 @@ class MissionProgress:
     mission_id: int
     vehicles: dict[int, VehicleProgress]
     tasks: dict[str, TaskProgress]
-    status: str = "planned"
+    status: MissionState = MissionState.PLANNED
     start_s: float | None = None
     time_s: float = 0.0
     """Mission time so far [s of vehicle time]."""

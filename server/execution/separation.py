@@ -41,5 +41,8 @@ class SeparationMonitor:
     def summary(self) -> dict[str, float | int | None]:
         """JSON-friendly figures (no pair ever airborne together: separation None)."""
         sep = None if math.isinf(self.min_separation_m) else round(self.min_separation_m, 3)
-        return {"min_separation_m": sep, "near_misses": self.near_misses,
-                "near_miss_m": self.near_miss_m}
+        return {
+            "min_separation_m": sep,
+            "near_misses": self.near_misses,
+            "near_miss_m": self.near_miss_m,
+        }

@@ -50,6 +50,8 @@ class VehicleState:
     lat_deg: float | None = None
     lon_deg: float | None = None
     battery_pct: int | None = None
+    heartbeats: int = 0
+    """Heartbeats heard so far: mode and armed are as fresh as the latest one."""
     last_seen: float = field(default_factory=time.monotonic)
     """Wall clock (monotonic) of the latest message [s]."""
 
@@ -77,8 +79,7 @@ class VehicleRegistry:
 
     def __init__(self) -> None:
         self.vehicles: dict[int, VehicleState] = {}
-        self.fresh_position = asyncio.Event()
-        """Set on every LOCAL_POSITION_NED; the executor clears it."""
+        self._position_events: set[asyncio.Event] = set()
         self._waiters: list[tuple[int, Predicate, asyncio.Future[mavlink2.MAVLink_message]]] = []
         self._table: dict[str, Callable[[VehicleState, mavlink2.MAVLink_message], None]] = {
             "HEARTBEAT": self._heartbeat,
@@ -106,6 +107,15 @@ class VehicleRegistry:
             handler(state, msg)
         self._resolve_waiters(sysid, msg)
 
+    def position_event(self) -> asyncio.Event:
+        """An event set on every LOCAL_POSITION_NED, for one waiter to clear (one per executor)."""
+        event = asyncio.Event()
+        self._position_events.add(event)
+        return event
+
+    def drop_position_event(self, event: asyncio.Event) -> None:
+        self._position_events.discard(event)
+
     def alive(self, timeout_s: float) -> list[VehicleState]:
         """Vehicles heard from within ``timeout_s`` of wall time."""
         now = time.monotonic()
@@ -124,8 +134,9 @@ class VehicleRegistry:
         Without ``vehicle_s`` the wait ends after ``timeout_s`` of wall time. With it,
         the wait also lasts until the vehicle's clock, as heard here, has advanced by
         ``vehicle_s``: a loaded vehicle (or a server slow to read its socket) gets the
-        time it needs, since its telemetry queues behind the answer awaited. ``cap_s``
-        [s wall] bounds the wait for a vehicle whose clock stopped.
+        time it needs, since its telemetry queues behind the answer awaited. A vehicle
+        silent for ``timeout_s`` gets no longer, and ``cap_s`` [s wall] bounds the wait
+        for one that talks but whose clock stopped.
         """
         future: asyncio.Future[mavlink2.MAVLink_message] = (
             asyncio.get_running_loop().create_future()
@@ -154,9 +165,12 @@ class VehicleRegistry:
             done, _ = await asyncio.wait({future}, timeout=min(0.05, wall_s))
             if done:
                 return future.result()
-            waited = time.monotonic() - start_wall
+            now = time.monotonic()
+            waited = now - start_wall
             advanced = self._clock(sysid) - start_clock
-            if waited >= cap or (waited >= wall_s and advanced >= vehicle_s):
+            state = self.vehicles.get(sysid)
+            silent = state is None or now - state.last_seen >= wall_s
+            if waited >= cap or (waited >= wall_s and (advanced >= vehicle_s or silent)):
                 raise TimeoutError
 
     def _clock(self, sysid: int) -> float:
@@ -169,6 +183,7 @@ class VehicleRegistry:
                 future.set_result(msg)
 
     def _heartbeat(self, state: VehicleState, msg: mavlink2.MAVLink_message) -> None:
+        state.heartbeats += 1
         state.armed = bool(msg.base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED)
         state.mode = COPTER_MODES.get(msg.custom_mode, f"MODE_{msg.custom_mode}")
 
@@ -176,7 +191,8 @@ class VehicleRegistry:
         state.position = ned_to_enu((msg.x, msg.y, msg.z))
         state.velocity = ned_to_enu((msg.vx, msg.vy, msg.vz))
         state.time_s = msg.time_boot_ms / 1000.0
-        self.fresh_position.set()
+        for event in self._position_events:
+            event.set()
 
     def _global_position(self, state: VehicleState, msg: mavlink2.MAVLink_message) -> None:
         state.lat_deg = msg.lat / 1e7

@@ -20,7 +20,9 @@ import time
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-GUIDED, LAND = 4, 9
+GUIDED = mavlink2.COPTER_MODE_GUIDED
+LOITER = mavlink2.COPTER_MODE_LOITER
+LAND = mavlink2.COPTER_MODE_LAND
 
 
 class FakeVehicle(threading.Thread):
@@ -57,7 +59,7 @@ class FakeVehicle(threading.Thread):
         self.parser.robust_parsing = True
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", 0))
-        self.sock.settimeout(0.005)
+        self.sock.setblocking(False)
         self._halt = threading.Event()
 
     def stop(self) -> None:
@@ -66,19 +68,27 @@ class FakeVehicle(threading.Thread):
         self.sock.close()
 
     def run(self) -> None:
+        """Steps of 10 ms of vehicle time, paced to ``time_scale`` times the wall clock."""
         dt, next_hb, next_pos = 0.01, 0.0, 0.0
+        wall = time.monotonic()
         while not self._halt.is_set():
-            self._poll()
+            while self._poll():
+                pass
             self._send_due()
-            self._step(dt)
-            if self.sim_s >= next_hb:
-                next_hb += 1.0
-                self._heartbeat()
-            if self.sim_s >= next_pos:
-                next_pos += 0.05
-                self._position()
-            self.sim_s += dt
-            time.sleep(dt / self.time_scale)
+            due = int((time.monotonic() - wall) * self.time_scale / dt)
+            if due == 0:
+                time.sleep(0.002)
+                continue
+            wall += due * dt / self.time_scale
+            for _ in range(min(due, 20)):  # a late thread catches up a little, not forever
+                self._step(dt)
+                if self.sim_s >= next_hb:
+                    next_hb += 1.0
+                    self._heartbeat()
+                if self.sim_s >= next_pos:
+                    next_pos += 0.05
+                    self._position()
+                self.sim_s += dt
 
     def _send(self, msg: mavlink2.MAVLink_message) -> None:
         if self.silent or self.rng.random() < self.drop_share:
@@ -107,11 +117,12 @@ class FakeVehicle(threading.Thread):
             self.mav.local_position_ned_encode(int(self.sim_s * 1000), n, e, -u, vn, ve, -vu)
         )
 
-    def _poll(self) -> None:
+    def _poll(self) -> bool:
+        """Handle one datagram if one is waiting; False when none is."""
         try:
             data, _ = self.sock.recvfrom(4096)
-        except (TimeoutError, OSError):
-            return
+        except (BlockingIOError, TimeoutError, OSError):
+            return False
         for msg in self.parser.parse_buffer(data) or []:
             kind = msg.get_type()
             self.received.append(kind)
@@ -120,6 +131,7 @@ class FakeVehicle(threading.Thread):
             elif kind == "SET_POSITION_TARGET_LOCAL_NED" and msg.target_system == self.sysid:
                 if self.mode == GUIDED and self.phase == "air":
                     self.cmd_vel = [msg.vy, msg.vx, -msg.vz]
+        return True
 
     def _send_due(self) -> None:
         now = time.monotonic()
@@ -166,9 +178,8 @@ class FakeVehicle(threading.Thread):
             if self.pos[2] >= self.takeoff_alt:
                 self.phase, self.vel = "air", [0.0, 0.0, 0.0]
         elif self.phase == "air":
-            self.vel = [
-                v + (c - v) * min(1.0, 4 * dt) for v, c in zip(self.vel, self.cmd_vel, strict=True)
-            ]
+            want = self.cmd_vel if self.mode == GUIDED else [0.0, 0.0, 0.0]  # LOITER: hold
+            self.vel = [v + (c - v) * min(1.0, 4 * dt) for v, c in zip(self.vel, want, strict=True)]
         elif self.phase == "landing":
             self.vel = [0.0, 0.0, -1.5]
             if self.pos[2] <= 0.0:

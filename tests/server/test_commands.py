@@ -36,7 +36,7 @@ def _commander(client: TestClient) -> Commander:
         10,
         "vehicle 1 to report a position",
     )
-    return client.app.state.service.executor.commander  # type: ignore[no-any-return]
+    return client.app.state.service.commander  # type: ignore[no-any-return]
 
 
 @pytest.mark.parametrize("vehicle", [10.0], indirect=True)

@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import json
+
 from fastapi.testclient import TestClient
 
 from tests.server.conftest import wait_until
+from tests.server.fake_vehicle import LOITER
 from tests.server.test_missions_api import _connected, _mission
 
 
@@ -20,45 +23,81 @@ def _finish(client: TestClient, mission_id: int, timeout_s: float = 60) -> dict:
     return client.get(f"/api/v1/missions/{mission_id}").json()
 
 
-def test_vehicle_that_refuses_to_arm_fails_its_tasks(client: TestClient, fleet) -> None:
+def _doers(view: dict) -> dict[str, int | None]:
+    """Task id -> the vehicle it ended with."""
+    return {k: t["vehicle_id"] for k, t in view["progress"]["tasks"].items()}
+
+
+def _kinds(client: TestClient, mission_id: int) -> list[str]:
+    text = client.get(f"/api/v1/missions/{mission_id}/events").text
+    return [json.loads(x[6:])["kind"] for x in text.splitlines() if x.startswith("data: ")]
+
+
+def test_a_vehicle_that_refuses_to_arm_leaves_its_tasks_to_the_others(
+    client: TestClient, fleet
+) -> None:
     vehicles = fleet(2)
     vehicles[1].refuse_arm = True
     _connected(client, 2)
     reply = client.post("/api/v1/missions", params={"method": "sequential"}, json=_mission())
     assert reply.status_code == 201
+    assert {r["vehicle_id"] for r in reply.json()["plan"]["routes"] if r["tasks"]} == {1, 2}
     view = _finish(client, reply.json()["id"])
-    assert view["status"] == "failed"
+    assert view["status"] == "completed", view["progress"]
     v2 = view["progress"]["vehicles"]["2"]
     assert v2["phase"] == "failed" and "COMPONENT_ARM_DISARM" in v2["detail"]
     assert view["progress"]["vehicles"]["1"]["phase"] == "landed"
-    statuses = {t["vehicle_id"]: set() for t in view["progress"]["tasks"].values()}
-    for t in view["progress"]["tasks"].values():
-        statuses[t["vehicle_id"]].add(t["status"])
-    assert statuses[1] == {"done"} and statuses[2] == {"failed"}
+    assert set(_doers(view).values()) == {1}
+    assert {t["status"] for t in view["progress"]["tasks"].values()} == {"done"}
+    kinds = _kinds(client, reply.json()["id"])
+    assert kinds.index("vehicle_failed") < kinds.index("replanned")
 
 
-def test_vehicle_that_goes_silent_is_lost(client: TestClient, fleet) -> None:
-    vehicles = fleet(2)
-    _connected(client, 2)
-    reply = client.post("/api/v1/missions", params={"method": "sequential"}, json=_mission())
+def _fly_until_both_up(client: TestClient, hold_s: float = 0.5) -> int:
+    reply = client.post(
+        "/api/v1/missions", params={"method": "sequential"}, json=_mission(hold_s=hold_s)
+    )
     assert reply.status_code == 201
-    mission_id = reply.json()["id"]
+    mission_id = int(reply.json()["id"])
     wait_until(
-        lambda: (
-            client.get(f"/api/v1/missions/{mission_id}").json()["progress"]["vehicles"]["2"][
-                "phase"
-            ]
-            == "flying"
+        lambda: all(
+            v["phase"] == "flying"
+            for v in client.get(f"/api/v1/missions/{mission_id}")
+            .json()["progress"]["vehicles"]
+            .values()
         ),
         20,
-        "vehicle 2 to fly",
+        "both vehicles to fly",
     )
+    return mission_id
+
+
+def test_a_vehicle_that_goes_silent_is_lost_and_its_tasks_flown_by_the_other(
+    client: TestClient, fleet
+) -> None:
+    vehicles = fleet(2)
+    _connected(client, 2)
+    mission_id = _fly_until_both_up(client, hold_s=20.0)
     vehicles[1].silent = True
     view = _finish(client, mission_id)
-    assert view["status"] == "failed"
+    assert view["status"] == "completed", view["progress"]
     assert view["progress"]["vehicles"]["2"]["phase"] == "lost"
-    events = client.get(f"/api/v1/missions/{mission_id}/events").text
-    assert '"kind": "vehicle_lost"' in events
+    assert {t["status"] for t in view["progress"]["tasks"].values()} == {"done"}
+    assert "vehicle_lost" in _kinds(client, mission_id)
+
+
+def test_a_ground_station_taking_a_vehicle_hands_its_tasks_over(client: TestClient, fleet) -> None:
+    vehicles = fleet(2)
+    _connected(client, 2)
+    mission_id = _fly_until_both_up(client, hold_s=20.0)
+    vehicles[1].mode = LOITER  # what a ground station's DO_SET_MODE does
+    view = _finish(client, mission_id)
+    assert view["status"] == "completed", view["progress"]
+    v2 = view["progress"]["vehicles"]["2"]
+    assert v2["phase"] == "lost" and "LOITER" in v2["detail"]
+    assert vehicles[1].mode == LOITER, "the server took the vehicle back"
+    assert {t["status"] for t in view["progress"]["tasks"].values()} == {"done"}
+    assert "vehicle_taken" in _kinds(client, mission_id)
 
 
 def test_lossy_link_still_completes(client: TestClient, fleet) -> None:
@@ -72,11 +111,11 @@ def test_lossy_link_still_completes(client: TestClient, fleet) -> None:
     assert view["status"] == "completed", view["progress"]
 
 
-def test_second_mission_while_flying_is_409(client: TestClient, fleet) -> None:
+def test_second_mission_on_the_same_vehicles_is_409(client: TestClient, fleet) -> None:
     fleet(2)
     _connected(client, 2)
     assert client.post("/api/v1/missions", json=_mission()).status_code == 201
     reply = client.post("/api/v1/missions", json=_mission())
     assert reply.status_code == 409
-    assert "already flying" in reply.json()["detail"]
+    assert "vehicle 1 is flying mission 1" in reply.json()["detail"]
     assert len(client.get("/api/v1/missions").json()) == 1

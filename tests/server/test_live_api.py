@@ -90,5 +90,5 @@ def test_page_and_its_scripts_are_served(client: TestClient) -> None:
     for path in static.rglob("*"):
         if path.suffix in (".html", ".js", ".css"):
             assert "://" not in path.read_text(), f"{path.name} names another host"
-    assert client.get("/api/v1/health").json() == {"status": "ok"}
+    assert client.get("/api/v1/health").json()["status"] == "ok"
     assert client.get("/openapi.json").status_code == 200

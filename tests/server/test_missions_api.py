@@ -145,10 +145,11 @@ def test_event_stream_follows_until_the_mission_ends(client: TestClient, fleet) 
     _connected(client, 2)
     mission_id = client.post("/api/v1/missions", json=_mission()).json()["id"]
     kinds = []
-    with client.stream("GET", f"/api/v1/missions/{mission_id}/events",
-                       params={"follow": True}, timeout=60) as stream:
+    with client.stream(
+        "GET", f"/api/v1/missions/{mission_id}/events", params={"follow": True}, timeout=60
+    ) as stream:
         for line in stream.iter_lines():
             if line.startswith("data: "):
                 kinds.append(json.loads(line.removeprefix("data: "))["kind"])
-    assert kinds[0] == "started" and kinds[-1] == "completed"
+    assert kinds[:2] == ["planned", "running"] and kinds[-1] == "completed"
     assert kinds.count("done") == 3 and kinds.count("landed") == 2
