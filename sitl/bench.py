@@ -58,6 +58,8 @@ class BenchConfig:
     """Sim seconds before measuring (take-off and the first guided point)."""
     process_window_s: float = 20.0
     """Sim seconds timed in the process comparison."""
+    process_repeats: int = 3
+    """Alternating --processes 1 / 2 runs; the median run of each is reported."""
     model: str = "quad"
     control_hz: float | None = None
     """Autopilot rate [Hz]; None: the fleet's default."""
@@ -67,7 +69,7 @@ class BenchConfig:
     def short(cls) -> BenchConfig:
         """A few seconds in all, for tests."""
         return cls(sizes=[1, 3], process_vehicles=4, blocks=2, block_s=0.5, warmup_s=6.0,
-                   process_window_s=2.0)  # fmt: skip
+                   process_window_s=2.0, process_repeats=1)  # fmt: skip
 
 
 class GroundStation:
@@ -296,7 +298,7 @@ def run_benchmark(
     report: Callable[[str], None] = print,
 ) -> dict:  # fmt: skip
     """Run both parts, print the tables, write ``sitl_bench.json`` and ``.md``; the results."""
-    from sitl.bench_processes import run_processes
+    from sitl.bench_processes import ProcessResult, run_processes
 
     everything = os.sched_getaffinity(0)
     meta: dict[str, object] = {
@@ -315,11 +317,14 @@ def run_benchmark(
         os.sched_setaffinity(0, everything)
     procs = []
     if cfg.process_vehicles:
-        for k in (1, 2):
-            procs.append(run_processes(cfg.process_vehicles, k, cfg))
-            p = procs[-1]
-            report(f"{cfg.process_vehicles} vehicles, --processes {k}: RTF {p.rtf:.2f} (wall), "
-                   f"{p.cpu_rtf:.2f} (own core)")  # fmt: skip
+        runs: dict[int, list[ProcessResult]] = {1: [], 2: []}
+        for _ in range(cfg.process_repeats):  # alternated, so a change of load hits both
+            for k in (1, 2):
+                runs[k].append(run_processes(cfg.process_vehicles, k, cfg))
+                p = runs[k][-1]
+                report(f"{cfg.process_vehicles} vehicles, --processes {k}: RTF {p.rtf:.2f} "
+                       f"(wall), {p.cpu_rtf:.2f} (own core)")  # fmt: skip
+        procs = [sorted(runs[k], key=lambda r: r.rtf)[len(runs[k]) // 2] for k in (1, 2)]
     meta["load_after"] = _load()
     result: dict[str, object] = {
         "meta": meta, "config": asdict(cfg), "sizes": [asdict(r) for r in sizes],
@@ -371,7 +376,9 @@ def markdown(result: dict) -> str:
     ]  # fmt: skip
     lines += [_size_row(SizeResult(**r)) for r in result["sizes"]]
     if result["processes"]:
-        lines += ["", "| vehicles | processes | RTF (wall) | per process | RTF (own core) | "
+        repeats = result["config"]["process_repeats"]
+        lines += ["", f"The fleet as real processes, median of {repeats} alternating runs each:",
+                  "", "| vehicles | processes | RTF (wall) | per process | RTF (own core) | "
                   "per process |", "|---:|---:|---:|---|---:|---|"]  # fmt: skip
         for p in result["processes"]:
             per = ", ".join(f"{x:.2f}" for x in p["rtf_per_process"])
