@@ -310,6 +310,10 @@ def test_mavsdk_flies_it(sitl: Sitl) -> None:
             (north(m.lat / 1e7), east(m.lon / 1e7), m.relative_alt / 1000), (-12, 8, 14)
         ) < 0.5, 30.0)  # fmt: skip
 
+        act.hold()  # native MAVSDK asks ArduPilot for BRAKE
+        hb = wait(peer, "HEARTBEAT", lambda m: m.custom_mode == M.COPTER_MODE_BRAKE, 10.0)
+        assert hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
+
         lat0, lon0 = round(home.latitude_deg * 1e7), round(home.longitude_deg * 1e7)
         items = [MissionItem(0, M.MAV_FRAME_GLOBAL, M.MAV_CMD_NAV_WAYPOINT, 1, 1, 0, 0, 0, 0,
                              lat0, lon0, home.absolute_altitude_m, 0)]  # fmt: skip
