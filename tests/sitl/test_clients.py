@@ -29,7 +29,7 @@ from tests.sitl.test_cli import free_base_port
 pytestmark = pytest.mark.slow
 
 M = mavlink2
-SPEEDUP = 5.0
+SPEEDUP = 8.0
 LAT0, LON0 = 47.397742, 8.545594
 M_PER_DEG_LAT = 111194.9
 PARAM_COUNT = len(ParamTable(1, QUAD_1500))
@@ -297,6 +297,9 @@ def test_mavsdk_flies_it(sitl: Sitl) -> None:
         assert len(params.int_params) + len(params.float_params) == PARAM_COUNT
         par.set_param_float("WPNAV_SPEED", 800.0)
         assert par.get_param_float("WPNAV_SPEED") == 800.0
+        par.set_param_int("LAND_SPEED", 150)  # shorter landings keep the test quick
+        par.set_param_int("RTL_LOIT_TIME", 1000)
+        assert par.get_param_int("LAND_SPEED") == 150
 
         act.set_takeoff_altitude(10.0)
         act.arm()

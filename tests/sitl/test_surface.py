@@ -120,13 +120,18 @@ def test_capabilities_and_telemetry(running: RunningFleet) -> None:
     assert (home.latitude, home.longitude) == pytest.approx((473977420, 85455940), abs=2)
     ext = peer.wait_for("EXTENDED_SYS_STATE", 1)
     assert ext.landed_state == M.MAV_LANDED_STATE_ON_GROUND
-    hz = 20.0
-    peer.send(peer.mav.request_data_stream_encode(1, 1, M.MAV_DATA_STREAM_EXTRA2, int(hz), 1), addr)
-    peer.wait_for("VFR_HUD", 1)
-    a = peer.wait_for("VFR_HUD", 1)
-    b = peer.wait_for("VFR_HUD", 1)
-    c = peer.wait_for("SYSTEM_TIME", 1)
-    assert c.time_boot_ms > 0 and b is not a
+    hz = 25
+    peer.send(peer.mav.request_data_stream_encode(1, 1, M.MAV_DATA_STREAM_EXTRA1, hz, 1), addr)
+    peer.drain()
+    times = [peer.wait_for("ATTITUDE", 1).time_boot_ms for _ in range(6)]
+    gaps = [b - a for a, b in zip(times[1:], times[2:], strict=False)]
+    assert all(abs(g - 1000 / hz) <= 5 for g in gaps), gaps
+    peer.send(peer.mav.request_data_stream_encode(1, 1, M.MAV_DATA_STREAM_EXTRA1, 0, 0), addr)
+    peer.wait_for("SYSTEM_TIME", 1)
+    peer.drain()
+    peer.wait_for("SYSTEM_TIME", 1)
+    with pytest.raises(TimeoutError):
+        peer.wait_for("ATTITUDE", 1, timeout_s=0.5)  # the stream was stopped
 
 
 def test_home_is_set_at_arming_and_by_command(running: RunningFleet) -> None:
