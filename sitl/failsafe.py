@@ -9,8 +9,9 @@ Each check runs every control step from `Copter.update`. As in ArduCopter:
   remaining capacity below BATT_LOW_MAH (BATT_CRT_MAH), raises the level;
   levels never fall back. The action is BATT_FS_LOW_ACT / BATT_FS_CRT_ACT
   (0: warn only); while any level holds, arming is refused.
-* Fence: with FENCE_ENABLE, leaving the cylinder of FENCE_RADIUS around home or
-  climbing above FENCE_ALT_MAX (as FENCE_TYPE selects) takes FENCE_ACTION.
+* Fence: with FENCE_ENABLE, leaving the cylinder of FENCE_RADIUS around home,
+  climbing above FENCE_ALT_MAX or crossing an uploaded polygon or circle fence
+  (as FENCE_TYPE selects) takes FENCE_ACTION.
 
 An active failsafe makes the heartbeat's system status CRITICAL (a critical
 battery EMERGENCY) and is announced by STATUSTEXT.
@@ -24,6 +25,7 @@ from typing import TYPE_CHECKING
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
+from sitl.geofence import Shape, breached
 from sitl.modes import LandedState, Mode, Severity
 
 if TYPE_CHECKING:
@@ -33,6 +35,7 @@ logger = logging.getLogger(__name__)
 
 FENCE_ALT_MAX_BIT = mavlink2.FENCE_TYPE_ALT_MAX
 FENCE_CIRCLE_BIT = mavlink2.FENCE_TYPE_CIRCLE
+FENCE_POLYGON_BIT = mavlink2.FENCE_TYPE_POLYGON
 LOW, CRITICAL = 1, 2
 """Battery failsafe levels (0: none)."""
 
@@ -59,6 +62,8 @@ class Failsafes:
         self.fence_breached = False
         self.fence_enabled: bool | None = None
         """Set by DO_FENCE_ENABLE; None: follow FENCE_ENABLE."""
+        self.fence_shapes: list[Shape] = []
+        """Uploaded inclusion/exclusion fences, checked when FENCE_TYPE has the polygon bit."""
         self._low_since: float | None = None
         self._crt_since: float | None = None
         self._now = 0.0
@@ -168,6 +173,8 @@ class Failsafes:
             return "altitude"
         if kinds & FENCE_CIRCLE_BIT and math.hypot(s.x - hx, s.y - hy) > p["FENCE_RADIUS"]:
             return "circle"
+        if kinds & FENCE_POLYGON_BIT and breached(self.fence_shapes, (s.x, s.y)):
+            return "polygon"
         return None
 
     def _check_fence(self, copter: Copter) -> None:

@@ -13,7 +13,7 @@ from collections.abc import Callable
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from sitl import setpoints
+from sitl import geofence, setpoints
 from sitl.auto import AutoMission
 from sitl.commands import Command, CommandHandler
 from sitl.copter import Mode, Result
@@ -243,6 +243,10 @@ class VehicleLink:
 
     def _mission_changed(self, mission_type: int) -> None:
         logger.debug("sysid %d: mission list %d changed", self.vehicle.sysid, mission_type)
+        fs = self.vehicle.copter.failsafe
+        if fs is not None and mission_type in (M.MAV_MISSION_TYPE_FENCE, M.MAV_MISSION_TYPE_ALL):
+            fence = self.missions.items(M.MAV_MISSION_TYPE_FENCE)
+            fs.fence_shapes = geofence.shapes(fence, self.home)
 
     def _guided_item(self, msg: Message) -> int:
         """current = 2: fly there in GUIDED; current = 3: change altitude only (ArduPilot)."""

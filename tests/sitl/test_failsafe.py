@@ -6,9 +6,14 @@ import math
 from collections.abc import Iterator
 
 import pytest
+from pymavlink.dialects.v20 import ardupilotmega as M
 
 from sitl.autopilot import Target
 from sitl.copter import CRASH_S, LandedState, Mode, Result
+from sitl.fleet import DEFAULT_HOME
+from sitl.frames import enu_to_geodetic
+from sitl.geofence import breached, shapes
+from sitl.mission import MissionItem
 from sitl.physics import RigidState
 from tests.sitl.sim_harness import Sim
 
@@ -154,15 +159,49 @@ def test_crash_disarms_and_is_counted(sim: Sim) -> None:
 
 
 def test_batt_capacity_sets_the_reported_charge(sim: Sim) -> None:
-    from pymavlink.dialects.v20 import ardupilotmega as mavlink2
-
-    from sitl.fleet import DEFAULT_HOME
     from sitl.telemetry import Telemetry
 
-    tel = Telemetry(sim.v, DEFAULT_HOME, mavlink2.MAVLink(None, 1, 1))
+    tel = Telemetry(sim.v, DEFAULT_HOME, M.MAVLink(None, 1, 1))
     b = sim.v.battery
     b.consumed_mah = 0.25 * b.model.capacity_mah
     assert tel.sys_status().battery_remaining == 75
     sim.copter.params.set("BATT_CAPACITY", 0.5 * b.model.capacity_mah)
     assert tel.sys_status().battery_remaining == 50
     assert tel.battery_status().battery_remaining == 50
+
+
+def _fence_item(seq: int, command: int, east: float, north: float, p1: float) -> MissionItem:
+    lat, lon, _ = enu_to_geodetic(east, north, 0.0, DEFAULT_HOME)
+    return MissionItem(seq, M.MAV_FRAME_GLOBAL, command, 0, 1, p1, 0, 0, 0, round(lat * 1e7),
+                       round(lon * 1e7), 0.0, M.MAV_MISSION_TYPE_FENCE)  # fmt: skip
+
+
+def square_fence(half: float) -> list[MissionItem]:
+    v = M.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION
+    corners = [(-half, -half), (half, -half), (half, half), (-half, half)]
+    items = [_fence_item(i, v, e, n, 4) for i, (e, n) in enumerate(corners)]
+    items.append(_fence_item(4, M.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION, 5.0, 5.0, 2.0))
+    return items
+
+
+def test_uploaded_fence_shapes() -> None:
+    found = shapes(square_fence(10.0), DEFAULT_HOME)
+    assert [s.inclusion for s in found] == [True, False] and len(found[0].vertices) == 4
+    assert not breached(found, (0.0, 0.0)) and not breached(found, (9.5, -9.5))
+    assert breached(found, (10.5, 0.0)) and breached(found, (0.0, -11.0))
+    assert breached(found, (5.5, 5.5))  # inside the exclusion circle
+
+
+def test_polygon_fence_breach_rtl() -> None:
+    sim = Sim(spawn=(0.0, 0.0, 0.0))
+    try:
+        c = sim.copter
+        c.failsafe.fence_shapes = shapes(square_fence(15.0), DEFAULT_HOME)
+        c.params.set("FENCE_ENABLE", 1)
+        c.params.set("FENCE_TYPE", M.FENCE_TYPE_POLYGON)
+        sim.airborne(5.0)
+        c.set_guided_target(Target(position=(-30.0, 0.0, 5.0)))
+        sim.run_until(lambda: c.mode is Mode.RTL, 20.0)
+        assert -16.5 < sim.v.state.x < -15.0 and any("polygon" in t for t in sim.texts())
+    finally:
+        sim.close()

@@ -20,6 +20,7 @@ from tests.sitl.conftest import RunningFleet
 from tests.sitl.lossy_peer import LossyPeer
 from tests.sitl.mavlink_peer import MavlinkPeer
 from tests.sitl.sim_harness import Sim
+from tests.sitl.test_failsafe import square_fence
 
 M = mavlink2
 REL = M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
@@ -155,6 +156,11 @@ def test_fence_rally_and_clear(running: RunningFleet) -> None:
                          15.0, M.MAV_MISSION_TYPE_RALLY)]  # fmt: skip
     assert upload(peer, addr, 2, rally, M.MAV_MISSION_TYPE_RALLY) == M.MAV_MISSION_ACCEPTED
     assert download(peer, addr, 2, M.MAV_MISSION_TYPE_RALLY) == rally
+    fence = square_fence(20.0)
+    assert upload(peer, addr, 2, fence, M.MAV_MISSION_TYPE_FENCE) == M.MAV_MISSION_ACCEPTED
+    assert download(peer, addr, 2, M.MAV_MISSION_TYPE_FENCE) == fence
+    shapes = running.fleet.vehicles[1].copter.failsafe.fence_shapes  # type: ignore[union-attr]
+    assert [s.inclusion for s in shapes] == [True, False]  # the failsafe checks them
     assert upload(peer, addr, 2, four_items()) == M.MAV_MISSION_ACCEPTED
     peer.send(peer.mav.mission_set_current_encode(2, 1, 3), addr)
     cur = peer.wait_for("MISSION_CURRENT", 2, lambda m: m.seq == 3)
@@ -163,6 +169,7 @@ def test_fence_rally_and_clear(running: RunningFleet) -> None:
     assert peer.wait_for("MISSION_ACK", 2).type == M.MAV_MISSION_ACCEPTED
     assert len(download(peer, addr, 2)) == 1  # home only
     assert download(peer, addr, 2, M.MAV_MISSION_TYPE_RALLY) == []
+    assert running.fleet.vehicles[1].copter.failsafe.fence_shapes == []  # type: ignore[union-attr]
 
 
 @pytest.fixture
