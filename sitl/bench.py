@@ -9,12 +9,14 @@ read-back; no autopilot, no MAVLink) and restored, so both figures come from
 the same bodies at the same moment. Reported per size, as medians over the
 blocks: the real-time factor, physics steps per second flying and bare, their
 ratio, and the loop's cost per physics step split into state machine,
-autopilot, physics, and MAVLink (telemetry out, datagrams in).
+autopilot, physics, and MAVLink (telemetry out, datagrams in), all in the
+main loop's CPU time (the wall-time RTF beside it), so that other work on a
+shared machine does not inflate them.
 
 A second part runs the largest fleet as real ``python -m sitl`` processes,
 ``--processes 1`` against ``--processes 2``, commanded and timed over MAVLink
 alone (each process's clock read from its telemetry), and reports both
-real-time factors and their ratio.
+real-time factors and their ratio (see `sitl.bench_processes`).
 """
 
 from __future__ import annotations
@@ -40,7 +42,13 @@ GCS_SYSID, GCS_COMPID = 255, 190
 TAKEOFF_ALT_M = 5.0
 POINT_EVERY_S = 4.0
 """Sim seconds between new guided points for every vehicle."""
-_POSITION_ONLY = 0b110111111000
+_POSITION_ONLY = (
+    mavlink2.POSITION_TARGET_TYPEMASK_VX_IGNORE | mavlink2.POSITION_TARGET_TYPEMASK_VY_IGNORE
+    | mavlink2.POSITION_TARGET_TYPEMASK_VZ_IGNORE | mavlink2.POSITION_TARGET_TYPEMASK_AX_IGNORE
+    | mavlink2.POSITION_TARGET_TYPEMASK_AY_IGNORE | mavlink2.POSITION_TARGET_TYPEMASK_AZ_IGNORE
+    | mavlink2.POSITION_TARGET_TYPEMASK_YAW_IGNORE
+    | mavlink2.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
+)  # fmt: skip
 """type_mask: position only (velocity, acceleration, yaw and yaw rate ignored)."""
 
 

@@ -48,7 +48,11 @@ class ProcessResult:
 
 
 def _is_lpn(data: bytes) -> bool:
-    return len(data) > 10 and data[0] == 0xFD and int.from_bytes(data[7:10], "little") == _LPN
+    return (
+        len(data) > 10
+        and data[0] == mavlink2.PROTOCOL_MARKER_V2
+        and int.from_bytes(data[7:10], "little") == _LPN
+    )
 
 
 class _Watch:
