@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import os
 import shlex
+import signal
 import sys
 from pathlib import Path
 
@@ -151,16 +152,22 @@ def _train_controller(args: argparse.Namespace) -> int:
     )
     run_dir = Path(args.resume) if args.resume else Path(args.out)
     try:
-        meta = train(cfg, run_dir, resume=bool(args.resume), command=command_line(), ship=args.ship)
+        meta = train(cfg, run_dir, resume=bool(args.resume), command=command_line(),
+                     ship=args.ship, eval_policy=not args.no_eval)
     except FileNotFoundError as exc:
         print(f"swarmlink train controller: error: {exc}", file=sys.stderr)
         return 2
-    final = meta["evaluation"]["ppo"]["all"]
-    print(
-        f"trained {meta['steps']} steps in {meta['wall_time_s']:.0f} s; policy in "
-        f"{run_dir / 'policy'}; eval completion {final['completion']:.2f}, near-misses "
-        f"{final['near_misses']:.1f}, collisions {int(final['collisions'])}"
-    )
+    done = (f"trained {meta['steps']} steps in {meta['wall_time_s']:.0f} s; policy in "
+            f"{run_dir / 'policy'}")
+    stopped = meta.get("stopped_by_signal")
+    if stopped:
+        print(f"{done}; stopped by {stopped} (checkpoint saved: --resume {run_dir} continues)")
+        return 128 + int(getattr(signal.Signals, stopped))
+    final = meta["evaluation"]["ppo"].get("all")
+    if final:
+        done += (f"; eval completion {final['completion']:.2f}, near-misses "
+                 f"{final['near_misses']:.1f}, collisions {int(final['collisions'])}")
+    print(done)
     return 0
 
 
@@ -260,6 +267,12 @@ def add_train_subcommands(kinds: argparse._SubParsersAction) -> None:  # type: i
         default=None,
         help="train nothing: export RUN_DIR's latest checkpoint as a policy (with --ship, "
         "as the default)",
+    )
+    p.add_argument(
+        "--no-eval",
+        action="store_true",
+        help="skip the task-metric evaluations before and after training (quick checks; the "
+        "periodic ones still follow --eval-every)",
     )
     p.add_argument(
         "--best",

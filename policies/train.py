@@ -14,13 +14,17 @@ by stopping at the next step and exporting what was learned so far.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import pickle
 import shlex
 import shutil
+import signal
 import sys
+import threading
 import time
+from collections.abc import Iterator
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -276,6 +280,8 @@ class TrainingMonitor(BaseCallback):
                         desc="ppo", file=sys.stderr, mininterval=5.0, smoothing=0.05)
         self.fleet_episodes: list[dict[str, Any]] = []
         self.stopped_by_budget = False
+        self.stop_signal: int | None = None
+        """Set by a signal handler: training stops at the next step, keeping what it has."""
         self.best_score: tuple[float, ...] | None = None
 
     def _on_step(self) -> bool:
@@ -291,6 +297,10 @@ class TrainingMonitor(BaseCallback):
         if steps >= self.next_eval:
             self.next_eval += self.cfg.eval_every
             self.evaluate(steps)
+        if self.stop_signal is not None:
+            log.info("%s received at %d steps: saving and stopping",
+                     signal.Signals(self.stop_signal).name, steps)
+            return False
         if self.deadline is not None and time.monotonic() > self.deadline:
             log.info("wall-clock budget of %.1f min reached at %d steps",
                      self.cfg.time_limit_min, steps)
@@ -344,6 +354,29 @@ class TrainingMonitor(BaseCallback):
 
     def _on_training_end(self) -> None:
         self.bar.close()
+
+
+@contextlib.contextmanager
+def stop_on_signals(monitor: TrainingMonitor) -> Iterator[None]:
+    """SIGINT, SIGTERM and SIGHUP stop training cleanly at the next step, whatever
+    disposition the process inherited (a background job starts with SIGINT ignored)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def request_stop(signum: int, _frame: object) -> None:
+        monitor.stop_signal = signum
+
+    previous = {sig: signal.signal(sig, request_stop) for sig in STOP_SIGNALS}
+    log.info("Ctrl-C, SIGTERM or SIGHUP stops training at the next step and keeps a checkpoint")
+    try:
+        yield
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
 
 def save_checkpoint(model: PPO, run_dir: Path, steps: int,
@@ -426,11 +459,14 @@ def train(cfg: TrainConfig, run_dir: Path, resume: bool = False,
             callbacks.append(CriticWarmup(cfg.critic_warmup_rollouts))
     remaining = max(0, cfg.total_steps - start_steps)
     if remaining:
-        model.learn(total_timesteps=remaining, callback=callbacks, reset_num_timesteps=False,
-                    tb_log_name="ppo")
+        with stop_on_signals(monitor):
+            model.learn(total_timesteps=remaining, callback=callbacks,
+                        reset_num_timesteps=False, tb_log_name="ppo")
     wall = time.monotonic() - started
     save_checkpoint(model, run_dir, model.num_timesteps, prior_wall + wall)
-    final = monitor.evaluate(model.num_timesteps, model) if eval_policy else {}
+    # Stopped by a signal, the user wants out: the checkpoint and policy, no long evaluation.
+    evaluate_end = eval_policy and monitor.stop_signal is None
+    final = monitor.evaluate(model.num_timesteps, model) if evaluate_end else {}
     policy = export_policy(model, env, cfg)
     meta = {
         "command": command,
@@ -439,6 +475,8 @@ def train(cfg: TrainConfig, run_dir: Path, resume: bool = False,
         "config": asdict(cfg),
         "wall_time_s": round(prior_wall + wall, 1),
         "stopped_by_budget": monitor.stopped_by_budget,
+        "stopped_by_signal": (None if monitor.stop_signal is None
+                              else signal.Signals(monitor.stop_signal).name),
         "behaviour_cloning": cloned or None,
         "evaluation": {"ppo": final, "guidance": baseline,
                        "note": "fixed scenarios of policies.train.eval_scenarios, "
