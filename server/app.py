@@ -68,6 +68,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             settings.plan_workers, settings.plan_queue, settings.plan_time_limit_s
         )
         make_controller(settings.controller, settings.near_miss_m)  # a bad one fails at start
+        if not await planner.started(settings.plan_start_wait_s):
+            log.warning("planning workers not ready yet; the first plans will wait for them")
         service = MissionService(
             settings,
             store,
@@ -76,6 +78,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             lambda: make_controller(settings.controller, settings.near_miss_m),
             planner,
         )
+        service.start()
         log.info("controller: %s", settings.controller)
         app.state.settings, app.state.registry, app.state.service = settings, registry, service
         app.state.link = link
@@ -87,6 +90,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             with suppress(asyncio.CancelledError):
                 await beat
             await service.stop()
+            service.writer.close()
             planner.close()
             link.close()
             if tlog is not None:
@@ -97,6 +101,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         title="swarmlink",
         version="0.1.0",
         lifespan=lifespan,
+        max_body_size=settings.max_body_bytes,
         description="MAVLink swarm mission server: submit missions, watch them flown.",
     )
     app.add_exception_handler(SubmissionError, submission_error_response)

@@ -63,6 +63,18 @@ class PlanningPool:
         self._closed = False
         self._futures: set[Future[Plan]] = set()
 
+    async def started(self, timeout_s: float) -> bool:
+        """Wait (bounded) until the workers are ready; False if they are not by then."""
+        if timeout_s <= 0:
+            return self.ready
+        try:
+            await asyncio.wait_for(
+                asyncio.gather(*(asyncio.wrap_future(f) for f in self._warm)), timeout_s
+            )
+        except Exception:  # a timeout, or a worker that failed to start
+            return self.ready
+        return True
+
     @property
     def ready(self) -> bool:
         """Whether the workers have started and imported the allocators (seconds at start)."""

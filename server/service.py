@@ -18,6 +18,7 @@ import asyncio
 import logging
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import partial
 from typing import Any
 
 from missions.allocators import allocator_names
@@ -34,7 +35,8 @@ from server.mavlink.vehicles import VehicleRegistry
 from server.planning import PlanningPool
 from server.settings import Settings
 from server.storage import Store
-from server.validation import require_finite
+from server.validation import require_finite, require_limits
+from server.writer import StoreWriter
 
 __all__ = ["MissionService", "SubmissionError", "submission_error_response", "require_allocator"]
 
@@ -88,6 +90,23 @@ class MissionService:
         self._flown: set[int] = set()
         """Vehicles that failed in a finished mission (landed at shutdown if still armed)."""
         self._stopping: asyncio.Task[None] | None = None
+        self.writer = StoreWriter()
+        """Every database write after a mission's first goes through this one thread."""
+        self._snapshots: asyncio.Task[None] | None = None
+
+    def start(self) -> None:
+        """Start writing progress snapshots of the flying missions on a timer."""
+        self._snapshots = asyncio.get_running_loop().create_task(self._snapshot_loop())
+
+    async def _snapshot_loop(self) -> None:
+        while True:
+            await asyncio.sleep(self.settings.snapshot_s)
+            for mission_id, f in list(self.flights.items()):
+                self._write(mission_id, status=f.progress.status.value,
+                            progress=f.progress.snapshot())  # fmt: skip
+
+    def _write(self, mission_id: int, **fields: Any) -> None:
+        self.writer.submit(partial(self.store.update, mission_id, **fields))
 
     @property
     def live(self) -> dict[int, MissionProgress]:
@@ -96,23 +115,27 @@ class MissionService:
 
     def check_bounds(self, mission: Mission) -> None:
         """Reject targets outside the configured flight area (422, naming the target)."""
-        s = self.settings
         for i, target in enumerate(mission.targets):
-            x, y, z = target.position
-            if abs(x) > s.bound_horizontal_m or abs(y) > s.bound_horizontal_m:
-                raise SubmissionError(
-                    422,
-                    f"target {target.id!r} at ({x}, {y}) is outside the "
-                    f"±{s.bound_horizontal_m:g} m flight area",
-                    ["body", "targets", i, "position"],
-                )
-            if not s.bound_alt_min_m <= z <= s.bound_alt_max_m:
-                raise SubmissionError(
-                    422,
-                    f"target {target.id!r} altitude {z} m is outside "
-                    f"[{s.bound_alt_min_m:g}, {s.bound_alt_max_m:g}] m",
-                    ["body", "targets", i, "position"],
-                )
+            self.check_target(target, ["body", "targets", i, "position"])
+
+    def check_target(self, target: Target, loc: list[str | int]) -> None:
+        """422 at ``loc`` if ``target`` lies outside the configured flight area."""
+        s = self.settings
+        x, y, z = target.position
+        if abs(x) > s.bound_horizontal_m or abs(y) > s.bound_horizontal_m:
+            raise SubmissionError(
+                422,
+                f"target {target.id!r} at ({x}, {y}) is outside the "
+                f"±{s.bound_horizontal_m:g} m flight area",
+                loc,
+            )
+        if not s.bound_alt_min_m <= z <= s.bound_alt_max_m:
+            raise SubmissionError(
+                422,
+                f"target {target.id!r} altitude {z} m is outside "
+                f"[{s.bound_alt_min_m:g}, {s.bound_alt_max_m:g}] m",
+                loc,
+            )
 
     def held_vehicles(self) -> dict[int, int]:
         """Vehicle id -> the mission holding it (planned, running or paused)."""
@@ -144,6 +167,7 @@ class MissionService:
         self._refuse_if_stopping()
         require_allocator(method)
         require_finite(mission)
+        require_limits(mission, self.settings.max_vehicles, self.settings.max_tasks)
         self.check_bounds(mission)
         planned = self._on_live_fleet(mission)
         ids = {v.id for v in mission.vehicles}
@@ -151,7 +175,8 @@ class MissionService:
         try:
             plan = await self.planner.plan(planned, method, seed)
             self._refuse_if_stopping()  # again: the server may have been told to stop meanwhile
-            mission_id = self.store.add_mission(
+            mission_id = await asyncio.to_thread(
+                self.store.add_mission,
                 mission.name,
                 method,
                 mission.model_dump(mode="json"),
@@ -228,10 +253,11 @@ class MissionService:
         finally:
             self._save(progress)
         self._flown |= {k for k, v in progress.vehicles.items() if v.phase == "failed"}
+        await self.writer.flush()
         self.flights.pop(progress.mission_id, None)  # stored: it leaves memory
 
     def _save(self, progress: MissionProgress) -> None:
-        self.store.update(
+        self._write(
             progress.mission_id,
             status=progress.status.value,
             progress=progress.snapshot(),
@@ -252,12 +278,20 @@ class MissionService:
             raise SubmissionError(
                 409, f"mission {mission_id} is {exc.current.value}: it cannot be {ACTIONS[action]}"
             ) from None
-        self.store.update(mission_id, status=progress.status.value, progress=progress.snapshot())
+        self._write(mission_id, status=progress.status.value, progress=progress.snapshot())
         return self.view(mission_id) or {}
 
     def add_target(self, mission_id: int, target: Target) -> list[str]:
         """Add a target and its task chain to a flying mission; returns the new task ids."""
-        ids = self._reallocator(mission_id).add_target(target)
+        realloc = self._reallocator(mission_id)
+        total = len(self.flights[mission_id].progress.tasks) + len(target.tasks)
+        if total > self.settings.max_tasks:
+            raise SubmissionError(
+                422, f"{total} tasks; a mission may hold at most {self.settings.max_tasks}",
+                ["body", "tasks"],
+            )  # fmt: skip
+        self.check_target(target, ["body", "position"])
+        ids = realloc.add_target(target)
         self._save(self.flights[mission_id].progress)
         return ids
 
@@ -306,8 +340,9 @@ class MissionService:
         for k in up:
             task = asyncio.get_running_loop().create_task(self.commander.land(k))
             task.add_done_callback(_log_failure)
-        self.store.add_event(mission_id, 0.0, "aborted", None, None, f"landing {up}")
-        self.store.update(mission_id, status=MissionState.ABORTED.value)
+        self.writer.submit(self.store.add_event, mission_id, 0.0, "aborted", None, None,
+                           f"landing {up}")  # fmt: skip
+        self._write(mission_id, status=MissionState.ABORTED.value)
 
     def record_event(
         self,
@@ -317,13 +352,15 @@ class MissionService:
         task_id: str | None,
         detail: str,
     ) -> None:
-        """Executor callback: persist the event and the progress snapshot."""
-        self.store.add_event(
-            progress.mission_id, progress.time_s, kind, vehicle_id, task_id, detail
-        )
-        self.store.update(
-            progress.mission_id, status=progress.status.value, progress=progress.snapshot()
-        )
+        """Executor callback: queue the event and the mission's state for the writer.
+
+        Progress snapshots are written on a timer (``snapshot_s``), not per event.
+        """
+        self.writer.submit(
+            self.store.add_event, progress.mission_id, progress.time_s, kind, vehicle_id,
+            task_id, detail,
+        )  # fmt: skip
+        self._write(progress.mission_id, status=progress.status.value)
 
     def view(self, mission_id: int) -> dict[str, Any] | None:
         """A mission as the API serves it: stored record, with live progress if flying."""
@@ -386,6 +423,9 @@ class MissionService:
                 log.warning("vehicles %s still armed after %.0f s", still_up, wait_s)
         for f in flights:
             self._save(f.progress)
+        if self._snapshots is not None:
+            self._snapshots.cancel()
+        await self.writer.flush()
 
     def _armed(self, sysid: int) -> bool:
         state = self.registry.vehicles.get(sysid)

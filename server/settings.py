@@ -69,6 +69,13 @@ class Settings(BaseSettings):
         description="Allocator budget for a re-plan in flight (a vehicle lost, tasks added or "
         "cancelled) [s].",
     )
+    plan_start_wait_s: float = Field(
+        60.0,
+        ge=0,
+        allow_inf_nan=False,
+        description="How long start-up waits for the planning workers to be ready (the first "
+        "imports the allocators: seconds on a loaded machine) before serving [s]; 0: no wait.",
+    )
     plan_workers: int = Field(2, ge=1, le=64, description="Planning worker processes.")
     plan_queue: int = Field(
         4, ge=0, description="Plan requests that may wait for a worker; beyond it, 429."
@@ -99,6 +106,17 @@ class Settings(BaseSettings):
         le=50,
         description="Two airborne vehicles closer than this count as a near-miss [m, centre to "
         "centre]; the PPO policy keeps its spacing by it (1.5 for quads, 0.3 for nano quads).",
+    )
+    max_body_bytes: int = Field(
+        1_000_000, ge=1024, description="Largest request body the API reads [bytes]; beyond: 413."
+    )
+    max_vehicles: int = Field(100, ge=1, le=250, description="Most vehicles one mission may name.")
+    max_tasks: int = Field(2000, ge=1, description="Most tasks one mission may hold.")
+    snapshot_s: float = Field(
+        1.0,
+        gt=0,
+        allow_inf_nan=False,
+        description="How often a flying mission's progress is written to the database [s, wall].",
     )
     tlog: bool = Field(True, description="Record inbound MAVLink to data_dir/tlogs/*.tlog.")
     tlog_max_mb: float = Field(

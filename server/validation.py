@@ -18,6 +18,21 @@ def require_finite(mission: Mission) -> None:
         raise SubmissionError(422, f"{where} is {value}: numbers must be finite", loc)
 
 
+def require_limits(mission: Mission, max_vehicles: int, max_tasks: int) -> None:
+    """422 for a mission larger than the server takes (``max_vehicles``, ``max_tasks``)."""
+    if len(mission.vehicles) > max_vehicles:
+        raise SubmissionError(
+            422,
+            f"{len(mission.vehicles)} vehicles; a mission may name at most {max_vehicles}",
+            ["body", "vehicles"],
+        )
+    tasks = sum(len(t.tasks) for t in mission.targets)
+    if tasks > max_tasks:
+        raise SubmissionError(
+            422, f"{tasks} tasks; a mission may hold at most {max_tasks}", ["body", "targets"]
+        )
+
+
 def _first_non_finite(value: Any, loc: list[str | int]) -> tuple[list[str | int], float] | None:
     if isinstance(value, float) and not math.isfinite(value):
         return loc, value

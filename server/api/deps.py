@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import Depends, Request
+from fastapi import Depends, Path, Request
 
 from server.mavlink.vehicles import VehicleRegistry
 from server.service import MissionService
@@ -22,6 +22,10 @@ def get_registry(request: Request) -> VehicleRegistry:
 def get_settings(request: Request) -> Settings:
     return request.app.state.settings  # type: ignore[no-any-return]
 
+
+MAX_ID = 2**53
+"""Largest id the API takes (any database's integer key holds it; JSON numbers too)."""
+MissionId = Annotated[int, Path(ge=1, le=MAX_ID, description="Mission id.")]
 
 ServiceDep = Annotated[MissionService, Depends(get_service)]
 RegistryDep = Annotated[VehicleRegistry, Depends(get_registry)]

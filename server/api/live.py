@@ -16,7 +16,7 @@ from typing import Any
 from fastapi import APIRouter, Query, Request
 from fastapi.responses import StreamingResponse
 
-from server.api.deps import RegistryDep, ServiceDep, SettingsDep
+from server.api.deps import MAX_ID, RegistryDep, ServiceDep, SettingsDep
 from server.api.vehicles import fleet
 from server.mavlink.vehicles import VehicleRegistry
 from server.service import MissionService
@@ -33,7 +33,10 @@ async def live(
     registry: RegistryDep,
     settings: SettingsDep,
     mission_id: int | None = Query(
-        None, description="Mission to follow; default the newest, switching when one is submitted."
+        None,
+        ge=1,
+        le=MAX_ID,
+        description="Mission to follow; default the newest, switching when one is submitted.",
     ),
     hz: float = Query(4.0, gt=0, le=10, description="Events per second [Hz, wall clock]."),
     once: bool = Query(False, description="Send one event and close."),

@@ -13,7 +13,7 @@ from fastapi.responses import StreamingResponse
 from pydantic import BaseModel, ValidationError
 
 from missions.model import Mission, Target
-from server.api.deps import ServiceDep
+from server.api.deps import MissionId, ServiceDep
 from server.errors import SubmissionError
 from server.execution.lifecycle import ACTIVE
 
@@ -78,31 +78,31 @@ class TasksChanged(BaseModel):
 
 
 @router.post("/{mission_id}/tasks", status_code=201, response_model=TasksChanged)
-async def add_tasks(mission_id: int, target: Target, service: ServiceDep) -> TasksChanged:
+async def add_tasks(mission_id: MissionId, target: Target, service: ServiceDep) -> TasksChanged:
     """Add a target and its task chain to a flying mission; its open tasks are re-planned."""
     return TasksChanged(tasks=service.add_target(mission_id, target))
 
 
 @router.delete("/{mission_id}/tasks/{task_id:path}", response_model=TasksChanged)
-async def cancel_task(mission_id: int, task_id: str, service: ServiceDep) -> TasksChanged:
+async def cancel_task(mission_id: MissionId, task_id: str, service: ServiceDep) -> TasksChanged:
     """Cancel a task not yet started (and the rest of its chain); 409 once started."""
     return TasksChanged(tasks=service.cancel_task(mission_id, task_id))
 
 
 @router.post("/{mission_id}/pause")
-async def pause_mission(mission_id: int, service: ServiceDep) -> dict[str, Any]:
+async def pause_mission(mission_id: MissionId, service: ServiceDep) -> dict[str, Any]:
     """Hold the mission's airborne vehicles where they are; 409 unless running."""
     return service.control(mission_id, "pause")
 
 
 @router.post("/{mission_id}/resume")
-async def resume_mission(mission_id: int, service: ServiceDep) -> dict[str, Any]:
+async def resume_mission(mission_id: MissionId, service: ServiceDep) -> dict[str, Any]:
     """Fly on from where the mission was paused; 409 unless paused."""
     return service.control(mission_id, "resume")
 
 
 @router.post("/{mission_id}/abort")
-async def abort_mission(mission_id: int, service: ServiceDep) -> dict[str, Any]:
+async def abort_mission(mission_id: MissionId, service: ServiceDep) -> dict[str, Any]:
     """Cancel every unfinished task; the vehicles fly home and land. 409 once finished."""
     return service.control(mission_id, "abort")
 
@@ -122,7 +122,7 @@ async def list_missions(service: ServiceDep) -> list[dict[str, Any]]:
 
 
 @router.get("/{mission_id}")
-async def get_mission(mission_id: int, service: ServiceDep) -> dict[str, Any]:
+async def get_mission(mission_id: MissionId, service: ServiceDep) -> dict[str, Any]:
     """State, progress, per-task status and (when finished) results of one mission."""
     view = service.view(mission_id)
     if view is None:
@@ -132,7 +132,7 @@ async def get_mission(mission_id: int, service: ServiceDep) -> dict[str, Any]:
 
 @router.get("/{mission_id}/events")
 async def mission_events(
-    mission_id: int,
+    mission_id: MissionId,
     service: ServiceDep,
     follow: bool = Query(False, description="Keep streaming (SSE) until the mission ends."),
 ) -> StreamingResponse:
@@ -143,7 +143,7 @@ async def mission_events(
     async def stream() -> AsyncIterator[str]:
         last = 0
         while True:
-            for event in service.store.events(mission_id, last):
+            for event in await asyncio.to_thread(service.store.events, mission_id, last):
                 last = event.id
                 yield (
                     "data: "

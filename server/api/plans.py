@@ -9,7 +9,7 @@ from fastapi import APIRouter, HTTPException, Query
 from missions.model import Mission
 from server.api.deps import RegistryDep, ServiceDep, SettingsDep
 from server.service import require_allocator
-from server.validation import require_finite
+from server.validation import require_finite, require_limits
 
 router = APIRouter(tags=["plans"])
 
@@ -35,6 +35,7 @@ async def plan_mission(
     """
     require_allocator(method)
     require_finite(mission)
+    require_limits(mission, settings.max_vehicles, settings.max_tasks)
     alive = registry.alive(settings.vehicle_timeout_s)
     planned = mission.with_positions({v.system_id: v.position for v in alive if v.position})
     missing = [v.id for v in planned.vehicles if v.position is None]

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
-from collections import Counter
+from collections import Counter, OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -24,6 +24,8 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 log = logging.getLogger(__name__)
 
 Address = tuple[str, int]
+MAX_PEERS = 1024
+"""Most peer addresses a link keeps a parser for (least recently heard forgotten first)."""
 MessageHandler = Callable[[mavlink2.MAVLink_message, Address], None]
 
 
@@ -75,7 +77,7 @@ class MavlinkLink:
         self.stats: Counter[str] = Counter()
         self._protocols: list[_Protocol] = []
         self._routes: dict[int, tuple[_Protocol, Address]] = {}
-        self._parsers: dict[Address, mavlink2.MAVLink] = {}
+        self._parsers: OrderedDict[Address, mavlink2.MAVLink] = OrderedDict()
 
     async def open(self, connection_strings: list[str]) -> None:
         """Bind or connect every endpoint."""
@@ -108,6 +110,11 @@ class MavlinkLink:
         if parser is None:
             parser = self._parsers[addr] = mavlink2.MAVLink(None)
             parser.robust_parsing = True
+            if len(self._parsers) > MAX_PEERS:  # a scan or a spoofing peer: forget the oldest
+                self._parsers.popitem(last=False)
+                self.stats["peers_forgotten"] += 1
+        else:
+            self._parsers.move_to_end(addr)
         try:
             messages = parser.parse_buffer(data) or []
         except Exception as exc:  # pymavlink raises several types on garbage
