@@ -18,7 +18,7 @@ from fastapi.staticfiles import StaticFiles
 
 from missions.allocators import allocator_names
 from policies import make_controller
-from server.api import live, missions, plans, vehicles
+from server.api import live, missions, plans, streams, vehicles
 from server.errors import SubmissionError, submission_error_response, validation_error_response
 from server.mavlink.commands import Commander
 from server.mavlink.link import MavlinkLink
@@ -110,6 +110,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(vehicles.router, prefix="/api/v1")
     app.include_router(plans.router, prefix="/api/v1")
     app.include_router(live.router, prefix="/api/v1")
+    app.include_router(streams.router, prefix="/api/v1")
     app.mount("/", StaticFiles(directory=STATIC, html=True), name="web")  # last: routes win
     return app
 
