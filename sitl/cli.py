@@ -219,6 +219,8 @@ def main(argv: list[str] | None = None, prog: str = "python -m sitl") -> int:
         from sitl import multiprocess
 
         try:
+            if args.backend != "mavlink":
+                raise ValueError(f"--processes splits the mavlink backend only, not {args.backend}")
             config_from_args(args).validate()
             multiprocess.split(args.vehicles, args.sysid_start, args.processes)
         except (FleetError, ValueError) as exc:

@@ -110,3 +110,17 @@ def test_a_child_that_fails_stops_the_others(tmp_path: Path) -> None:
                 proc.kill()
                 proc.wait()
             peer.close()
+
+
+@pytest.mark.parametrize(
+    ("argv", "text"),
+    [(["--processes", "0", "-n", "2"], "at least one process"),
+     (["--processes", "3", "-n", "2"], "cannot be split"),
+     (["--processes", "2", "-n", "2", "--backend", "ardupilot-json"], "mavlink backend only")],
+)  # fmt: skip
+def test_bad_splits_exit_2(argv: list[str], text: str, capsys: pytest.CaptureFixture[str]) -> None:
+    from sitl.cli import main
+
+    assert main([*argv, "--duration", "0.01"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("sitl: error:") and text in err
