@@ -115,7 +115,7 @@ def _train_controller(args: argparse.Namespace) -> int:
     if args.export:
         try:
             meta = export_checkpoint(Path(args.export), ship=args.ship, command=command_line(),
-                                     best=args.best)
+                                     best=args.best, evaluate=not args.no_eval)
         except FileNotFoundError as exc:
             print(f"swarmlink train controller: error: {exc}", file=sys.stderr)
             return 2
