@@ -264,11 +264,11 @@ class MissionService:
             results=progress.results(),
         )
 
-    def control(self, mission_id: int, action: str) -> dict[str, Any]:
+    async def control(self, mission_id: int, action: str) -> dict[str, Any]:
         """Pause, resume or abort a mission; 404 unknown, 409 naming the state if illegal."""
         flight = self.flights.get(mission_id)
         if flight is None:
-            return self._control_stored(mission_id, action)
+            return await self._control_stored(mission_id, action)
         progress = flight.progress
         if flight.executor.aborting:
             raise SubmissionError(409, f"mission {mission_id} is being aborted")
@@ -316,7 +316,7 @@ class MissionService:
             raise SubmissionError(409, f"mission {mission_id} is being aborted")
         return realloc
 
-    def _control_stored(self, mission_id: int, action: str) -> dict[str, Any]:
+    async def _control_stored(self, mission_id: int, action: str) -> dict[str, Any]:
         """A mission not in memory: finished, or interrupted by a previous run."""
         row = self.store.mission(mission_id)
         if row is None:
@@ -324,6 +324,7 @@ class MissionService:
         state = MissionState(row.status)
         if state is MissionState.INTERRUPTED and action == "abort":
             self._abort_interrupted(mission_id, row.plan)
+            await self.writer.flush()
             return self.view(mission_id) or {}
         if state is MissionState.INTERRUPTED and action == "resume":
             raise SubmissionError(

@@ -92,19 +92,19 @@ async def cancel_task(mission_id: MissionId, task_id: str, service: ServiceDep) 
 @router.post("/{mission_id}/pause")
 async def pause_mission(mission_id: MissionId, service: ServiceDep) -> dict[str, Any]:
     """Hold the mission's airborne vehicles where they are; 409 unless running."""
-    return service.control(mission_id, "pause")
+    return await service.control(mission_id, "pause")
 
 
 @router.post("/{mission_id}/resume")
 async def resume_mission(mission_id: MissionId, service: ServiceDep) -> dict[str, Any]:
     """Fly on from where the mission was paused; 409 unless paused."""
-    return service.control(mission_id, "resume")
+    return await service.control(mission_id, "resume")
 
 
 @router.post("/{mission_id}/abort")
 async def abort_mission(mission_id: MissionId, service: ServiceDep) -> dict[str, Any]:
     """Cancel every unfinished task; the vehicles fly home and land. 409 once finished."""
-    return service.control(mission_id, "abort")
+    return await service.control(mission_id, "abort")
 
 
 @router.get("")
