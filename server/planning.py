@@ -7,7 +7,10 @@ not a copy of the server's threads), so workers start in milliseconds. Each
 plan is capped at ``plan_time_limit_s`` (the allocators honour their budget; a
 worker still running ``PLAN_GRACE_S`` past it is stopped), and at most
 ``workers + queue`` plans are in hand at once: the next request gets 429. At
-shutdown the workers are stopped, whatever they are planning.
+shutdown the workers are stopped, whatever they are planning. Until the workers
+have started (seconds after start-up on a loaded machine, while the fork server
+imports the allocators) a plan runs in a thread instead, under the same cap, so
+a server answers its first submission at once.
 """
 
 from __future__ import annotations
@@ -101,6 +104,8 @@ class PlanningPool:
             )
         budget = self.limit(time_limit_s)
         log.info("planning with %s (budget %.1f s, %d in hand)", method, budget, self.in_hand)
+        if not self.ready:
+            return await self._plan_in_thread(mission, method, seed, budget)
         future: Future[Plan] = self._pool.schedule(
             _plan, args=(mission, method, seed, budget), timeout=budget + PLAN_GRACE_S
         )
@@ -126,6 +131,18 @@ class PlanningPool:
         finally:
             self.in_hand -= 1
             self._futures.discard(future)
+
+    async def _plan_in_thread(
+        self, mission: Mission, method: str, seed: int, budget: float
+    ) -> Plan:
+        """While the workers start (seconds after start-up): a thread, capped all the same."""
+        self.in_hand += 1
+        try:
+            return await asyncio.to_thread(_plan, mission, method, seed, budget)
+        except (ValueError, KeyError) as exc:
+            raise SubmissionError(422, f"cannot plan: {exc}", ["body"]) from None
+        finally:
+            self.in_hand -= 1
 
     def close(self) -> None:
         """Stop every worker now (what they plan is dropped), and wait for them briefly."""

@@ -70,11 +70,12 @@ class Settings(BaseSettings):
         "cancelled) [s].",
     )
     plan_start_wait_s: float = Field(
-        60.0,
+        0.0,
         ge=0,
         allow_inf_nan=False,
-        description="How long start-up waits for the planning workers to be ready (the first "
-        "imports the allocators: seconds on a loaded machine) before serving [s]; 0: no wait.",
+        description="How long start-up waits for the planning workers to be ready (the fork "
+        "server imports the allocators: seconds on a loaded machine) before serving [s]; until "
+        "they are, plans run in a thread.",
     )
     plan_workers: int = Field(2, ge=1, le=64, description="Planning worker processes.")
     plan_queue: int = Field(

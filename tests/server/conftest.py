@@ -28,7 +28,6 @@ def settings(tmp_path: Path) -> Settings:
         data_dir=tmp_path,
         vehicle_timeout_s=2.0,
         command_timeout_s=0.5,
-        plan_start_wait_s=0.0,  # a test app serves at once; its first plan may wait
     )
 
 

@@ -51,7 +51,7 @@ def test_sigterm_stops_the_server_while_it_plans(tmp_path: Path) -> None:
             answers.append(exc)
 
     try:
-        wait_until(lambda: _healthy(base), 60, "the server to answer")
+        wait_until(lambda: _healthy(base), 120, "the server and its planning workers")
         client = threading.Thread(target=plan, daemon=True)
         client.start()
         wait_until(lambda: "planning with lns" in log.read_text(), 30, "the plan to start")
@@ -71,7 +71,8 @@ def test_sigterm_stops_the_server_while_it_plans(tmp_path: Path) -> None:
 
 
 def _healthy(base: str) -> bool:
+    """Serving, with the planning workers started (before that a plan runs in a thread)."""
     try:
-        return httpx.get(f"{base}/health", timeout=2).status_code == 200
-    except httpx.HTTPError:
+        return httpx.get(f"{base}/health", timeout=2).json().get("planner") == "ready"
+    except (httpx.HTTPError, ValueError):
         return False
