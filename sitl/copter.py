@@ -79,6 +79,7 @@ class Copter:
         self._guided_at = 0.0
         self._takeoff_alt = 0.0
         self._takeoff_from = 0.0
+        self._takeoff_at = 0.0
         self._rtl_phase = "climb"
         self._rtl_loiter_since: float | None = None
         self._still_since: float | None = None
@@ -192,6 +193,7 @@ class Copter:
         """Begin a vertical climb to `alt_m` above home (commands and AUTO)."""
         self._takeoff_alt = alt_m
         self._takeoff_from = self.state.z
+        self._takeoff_at = self._now
         self._hold = (self.state.x, self.state.y, self.home_enu[2] + alt_m)
         self._guided = None
         self.landed = LandedState.TAKEOFF
@@ -267,7 +269,8 @@ class Copter:
                 self.say(Severity.INFO, f"Took off to {self._takeoff_alt:.1f} m")
                 if self.mode is Mode.AUTO and self.auto is not None:
                     self.auto.takeoff_done(self)
-            return Target(position=self._hold)
+                return Target(position=self._hold)
+            return self._climb_target(now)
         if self.mode is Mode.LAND:
             return self.land_target(s, self._hold)
         if self.mode is Mode.RTL:
@@ -279,6 +282,13 @@ class Copter:
         if self.mode in (Mode.LOITER, Mode.POSHOLD, Mode.BRAKE):
             return Target(position=self._hold)
         return Target(velocity=(0.0, 0.0, 0.0))
+
+    def _climb_target(self, now: float) -> Target:
+        """A take-off climb at WPNAV_SPEED_UP: a rising set-point with its speed as feed-forward."""
+        up = self.params["WPNAV_SPEED_UP"] / 100.0
+        z = min(self._hold[2], self._takeoff_from + up * (now - self._takeoff_at))
+        vz = up if z < self._hold[2] else 0.0
+        return Target(position=(self._hold[0], self._hold[1], z), velocity=(0.0, 0.0, vz))
 
     def _guided_target(self, s: RigidState, now: float) -> Target:
         g = self._guided

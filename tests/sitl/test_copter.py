@@ -168,3 +168,14 @@ def test_land_on_the_ground_disarms_at_once(sim: Sim) -> None:
     assert c.set_mode(Mode.LAND) is Result.ACCEPTED
     sim.run(0.1)
     assert not c.armed  # the server's land_all relies on this (ArduCopter's LAND does it)
+
+
+def test_takeoff_climbs_at_wpnav_speed_up(sim: Sim) -> None:
+    c = sim.v.copter
+    c.params.set("WPNAV_SPEED_UP", 100)  # 1 m/s
+    assert c.set_mode(Mode.GUIDED) is Result.ACCEPTED and c.arm() is Result.ACCEPTED
+    assert c.takeoff(5.0) is Result.ACCEPTED
+    sim.run(2.5)
+    assert sim.v.state.vz == pytest.approx(1.0, abs=0.15)
+    took = sim.run_until(lambda: c.landed is LandedState.IN_AIR, 10.0)
+    assert 4.0 < took + 2.5 < 6.5  # 4.75 m at 1 m/s
