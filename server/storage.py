@@ -107,7 +107,7 @@ class Store:
         """Missions left flying by a previous run become ``interrupted``; returns how many."""
         with self.sessions.begin() as s:
             rows = s.scalars(
-                select(MissionRow).where(MissionRow.status.in_(("planned", "running")))
+                select(MissionRow).where(MissionRow.status.in_(("planned", "running", "paused")))
             )
             count = 0
             for row in rows:

@@ -13,10 +13,13 @@ def test_missions_survive_restart_and_flying_ones_are_marked_interrupted(tmp_pat
     flying = store.add_mission("b", "sequential", {"name": "b"}, {"routes": []}, {})
     store.update(flying, status="running")
     store.add_event(flying, 1.5, "takeoff", 1, None, "to 10 m")
+    paused = store.add_mission("c", "hungarian", {"name": "c"}, {"routes": []}, {})
+    store.update(paused, status="paused")
     store.close()
 
     again = Store(url)
-    assert again.mark_interrupted() == 1
+    assert again.mark_interrupted() == 2
+    assert again.mission(paused).status == "interrupted"
     assert again.mission(done).status == "completed"
     assert again.mission(done).results == {"tasks_done": 3}
     assert again.mission(flying).status == "interrupted"
