@@ -127,7 +127,9 @@ class Executor:
                     break
                 if now - last_tick >= 1.0 / self.settings.control_hz - 1e-6:
                     last_tick = now
+                    started = time.perf_counter()
                     self._tick(mission, progress)
+                    progress.ticks.add(time.perf_counter() - started)
         finally:
             self.registry.drop_position_event(wake)
             self.realloc.cancel()

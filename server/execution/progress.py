@@ -7,7 +7,8 @@ it as JSON at any moment.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from collections import deque
+from dataclasses import asdict, dataclass, field
 from typing import Any
 
 from missions.model import Mission, Position
@@ -16,6 +17,29 @@ from server.execution.lifecycle import MissionState
 from server.execution.separation import SeparationMonitor
 
 TERMINAL_PHASES = frozenset({"idle", "landed", "lost", "failed"})
+
+
+class TickTimes:
+    """Durations of the latest ``size`` control ticks [s, wall], summarised in ms."""
+
+    def __init__(self, size: int = 2000) -> None:
+        self.recent: deque[float] = deque(maxlen=size)
+        self.count = 0
+
+    def add(self, seconds: float) -> None:
+        self.recent.append(seconds)
+        self.count += 1
+
+    def summary(self) -> dict[str, float | int | None]:
+        """p50, p99 and max over the recent ticks [ms], and how many ticks ran in all."""
+        if not self.recent:
+            return {"p50": None, "p99": None, "max": None, "ticks": 0}
+        ordered = sorted(self.recent)
+
+        def ms(q: float) -> float:
+            return round(1000 * ordered[min(len(ordered) - 1, int(q * len(ordered)))], 3)
+
+        return {"p50": ms(0.5), "p99": ms(0.99), "max": ms(1.0), "ticks": self.count}
 
 
 @dataclass
@@ -89,6 +113,8 @@ class MissionProgress:
     controller: str | None = None
     """Name of the controller that flies the mission."""
     separation: SeparationMonitor | None = None
+    ticks: TickTimes = field(default_factory=lambda: TickTimes())
+    """Wall time of the latest control ticks (telemetry to setpoints sent)."""
 
     @classmethod
     def from_plan(cls, mission_id: int, mission: Mission, plan: Plan) -> MissionProgress:
@@ -137,6 +163,7 @@ class MissionProgress:
             "tasks_total": len(self.tasks),
             "detail": self.detail,
             "controller": self.controller,
+            "tick_ms": self.ticks.summary(),
             **self.separation_summary(),
             "vehicles": {str(k): _public_vehicle(v) for k, v in self.vehicles.items()},
             "tasks": {k: asdict(t) for k, t in self.tasks.items()},

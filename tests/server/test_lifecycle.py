@@ -66,6 +66,8 @@ def test_pause_holds_the_vehicles_and_resume_finishes_the_mission(
     wait_until(lambda: all(v.mode in (GUIDED, LAND) for v in vehicles), 10, "back in GUIDED")
     view = _finish(client, mission_id)
     assert view["status"] == "completed", view["progress"]
+    tick = view["progress"]["tick_ms"]
+    assert tick["ticks"] > 10 and 0 < tick["p50"] <= tick["p99"] <= tick["max"]
     kinds = [e["kind"] for e in _events(client, mission_id)]
     assert kinds.index("paused") < kinds.index("running", kinds.index("paused"))
     finished = client.post(f"/api/v1/missions/{mission_id}/abort")
