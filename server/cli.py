@@ -171,6 +171,9 @@ def build_parser() -> argparse.ArgumentParser:
     bench = sub.add_parser("bench", help="benchmarks (allocation, ...)")
     bench_kinds = bench.add_subparsers(dest="bench_kind", required=True, metavar="KIND")
     missions_cli.add_bench_subcommands(bench_kinds)
+    from server import bench as server_bench
+
+    server_bench.add_bench_subcommands(bench_kinds)
     policies_cli.add_bench_subcommands(bench_kinds)
     from sitl import bench_cli as sitl_bench_cli
 

@@ -113,6 +113,9 @@ class Settings(BaseSettings):
     )
     max_vehicles: int = Field(100, ge=1, le=250, description="Most vehicles one mission may name.")
     max_tasks: int = Field(2000, ge=1, description="Most tasks one mission may hold.")
+    tick_window: int = Field(
+        2000, ge=10, description="Control ticks a mission's tick_ms figures summarise."
+    )
     snapshot_s: float = Field(
         1.0,
         gt=0,

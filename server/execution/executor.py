@@ -35,6 +35,7 @@ from server.execution.progress import (
     TERMINAL_PHASES,
     MissionProgress,
     TaskProgress,
+    TickTimes,
     VehicleProgress,
 )
 from server.execution.reallocation import Planner, Reallocator
@@ -102,6 +103,7 @@ class Executor:
         progress.controller = self.controller.name
         progress.separation = SeparationMonitor(self.settings.near_miss_m)
         self.controller.reset()
+        progress.ticks = TickTimes(self.settings.tick_window)
         self._set_state(progress, MissionState.RUNNING, f"{len(progress.vehicles)} vehicles")
         for v in progress.vehicles.values():
             if v.phase == "preflight":
