@@ -19,6 +19,7 @@ from fastapi.staticfiles import StaticFiles
 from missions.allocators import allocator_names
 from policies import make_controller
 from server.api import live, missions, plans, streams, vehicles
+from server.auth import load_or_create_token
 from server.errors import SubmissionError, submission_error_response, validation_error_response
 from server.mavlink.commands import Commander
 from server.mavlink.link import MavlinkLink
@@ -81,6 +82,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         service.start()
         log.info("controller: %s", settings.controller)
         app.state.settings, app.state.registry, app.state.service = settings, registry, service
+        app.state.token = load_or_create_token(settings) if settings.require_token else None
         app.state.link = link
         beat = asyncio.get_running_loop().create_task(_heartbeats(commander))
         try:

@@ -108,6 +108,13 @@ class Settings(BaseSettings):
         description="Two airborne vehicles closer than this count as a near-miss [m, centre to "
         "centre]; the PPO policy keeps its spacing by it (1.5 for quads, 0.3 for nano quads).",
     )
+    require_token: bool = Field(
+        False,
+        description="Require a bearer token on every mutating endpoint (api_token, or one "
+        "generated on first start into data_dir/api_token, owner-only, printed once).",
+    )
+    api_token: str | None = Field(None, min_length=16, description="The API token, if given.")
+    open_reads: bool = Field(True, description="With require_token: reads need no token.")
     max_body_bytes: int = Field(
         1_000_000, ge=1024, description="Largest request body the API reads [bytes]; beyond: 413."
     )

@@ -295,6 +295,9 @@ def _fly(
     alive = partial(_check_children, children, data_dir)
     with httpx.Client(base_url=base, timeout=10.0) as client:
         _wait_for(lambda: _ready(client), 120, "the server and its planner", alive)
+        token = data_dir / "api_token"  # written by a server that requires a token
+        if token.exists():
+            client.headers["Authorization"] = f"Bearer {token.read_text().strip()}"
         print(f"web view: http://127.0.0.1:{args.http_port}/", file=sys.stderr)
         _wait_for(lambda: _connected(client) >= n, 60, f"{n} vehicles to connect", alive)
         reply = client.post(

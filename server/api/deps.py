@@ -6,6 +6,7 @@ from typing import Annotated
 
 from fastapi import Depends, Path, Request
 
+from server.auth import require_read, require_write
 from server.mavlink.vehicles import VehicleRegistry
 from server.service import MissionService
 from server.settings import Settings
@@ -30,3 +31,8 @@ MissionId = Annotated[int, Path(ge=1, le=MAX_ID, description="Mission id.")]
 ServiceDep = Annotated[MissionService, Depends(get_service)]
 RegistryDep = Annotated[VehicleRegistry, Depends(get_registry)]
 SettingsDep = Annotated[Settings, Depends(get_settings)]
+
+WRITE = Depends(require_write)
+"""On every mutating endpoint: the bearer token, when the server requires one."""
+READ = Depends(require_read)
+"""On every read-only endpoint: the token too, unless ``open_reads``."""

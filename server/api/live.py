@@ -16,7 +16,7 @@ from typing import Any
 from fastapi import APIRouter, Query, Request
 from fastapi.responses import StreamingResponse
 
-from server.api.deps import MAX_ID, RegistryDep, ServiceDep, SettingsDep
+from server.api.deps import MAX_ID, READ, RegistryDep, ServiceDep, SettingsDep
 from server.api.vehicles import fleet
 from server.mavlink.vehicles import VehicleRegistry
 from server.service import MissionService
@@ -26,7 +26,7 @@ from server.storage import MissionRow
 router = APIRouter(tags=["live"])
 
 
-@router.get("/live")
+@router.get("/live", dependencies=[READ])
 async def live(
     request: Request,
     service: ServiceDep,

@@ -13,7 +13,7 @@ from fastapi.responses import StreamingResponse
 from pydantic import BaseModel, ValidationError
 
 from missions.model import Mission, Target
-from server.api.deps import MissionId, ServiceDep
+from server.api.deps import READ, WRITE, MissionId, ServiceDep
 from server.errors import SubmissionError
 from server.execution.lifecycle import ACTIVE
 
@@ -38,7 +38,13 @@ SUBMISSION_BODY = {
 }
 
 
-@router.post("", status_code=201, response_model=MissionCreated, openapi_extra=SUBMISSION_BODY)
+@router.post(
+    "",
+    status_code=201,
+    response_model=MissionCreated,
+    openapi_extra=SUBMISSION_BODY,
+    dependencies=[WRITE],
+)
 async def submit_mission(
     request: Request,
     service: ServiceDep,
@@ -77,37 +83,41 @@ class TasksChanged(BaseModel):
     tasks: list[str]
 
 
-@router.post("/{mission_id}/tasks", status_code=201, response_model=TasksChanged)
+@router.post(
+    "/{mission_id}/tasks", status_code=201, response_model=TasksChanged, dependencies=[WRITE]
+)
 async def add_tasks(mission_id: MissionId, target: Target, service: ServiceDep) -> TasksChanged:
     """Add a target and its task chain to a flying mission; its open tasks are re-planned."""
     return TasksChanged(tasks=service.add_target(mission_id, target))
 
 
-@router.delete("/{mission_id}/tasks/{task_id:path}", response_model=TasksChanged)
+@router.delete(
+    "/{mission_id}/tasks/{task_id:path}", response_model=TasksChanged, dependencies=[WRITE]
+)
 async def cancel_task(mission_id: MissionId, task_id: str, service: ServiceDep) -> TasksChanged:
     """Cancel a task not yet started (and the rest of its chain); 409 once started."""
     return TasksChanged(tasks=service.cancel_task(mission_id, task_id))
 
 
-@router.post("/{mission_id}/pause")
+@router.post("/{mission_id}/pause", dependencies=[WRITE])
 async def pause_mission(mission_id: MissionId, service: ServiceDep) -> dict[str, Any]:
     """Hold the mission's airborne vehicles where they are; 409 unless running."""
     return await service.control(mission_id, "pause")
 
 
-@router.post("/{mission_id}/resume")
+@router.post("/{mission_id}/resume", dependencies=[WRITE])
 async def resume_mission(mission_id: MissionId, service: ServiceDep) -> dict[str, Any]:
     """Fly on from where the mission was paused; 409 unless paused."""
     return await service.control(mission_id, "resume")
 
 
-@router.post("/{mission_id}/abort")
+@router.post("/{mission_id}/abort", dependencies=[WRITE])
 async def abort_mission(mission_id: MissionId, service: ServiceDep) -> dict[str, Any]:
     """Cancel every unfinished task; the vehicles fly home and land. 409 once finished."""
     return await service.control(mission_id, "abort")
 
 
-@router.get("")
+@router.get("", dependencies=[READ])
 async def list_missions(service: ServiceDep) -> list[dict[str, Any]]:
     """The latest missions, newest first (id, name, status)."""
     return [
@@ -121,7 +131,7 @@ async def list_missions(service: ServiceDep) -> list[dict[str, Any]]:
     ]
 
 
-@router.get("/{mission_id}")
+@router.get("/{mission_id}", dependencies=[READ])
 async def get_mission(mission_id: MissionId, service: ServiceDep) -> dict[str, Any]:
     """State, progress, per-task status and (when finished) results of one mission."""
     view = service.view(mission_id)
@@ -130,7 +140,7 @@ async def get_mission(mission_id: MissionId, service: ServiceDep) -> dict[str, A
     return view
 
 
-@router.get("/{mission_id}/events")
+@router.get("/{mission_id}/events", dependencies=[READ])
 async def mission_events(
     mission_id: MissionId,
     service: ServiceDep,

@@ -7,14 +7,14 @@ from typing import Any
 from fastapi import APIRouter, HTTPException, Query
 
 from missions.model import Mission
-from server.api.deps import RegistryDep, ServiceDep, SettingsDep
+from server.api.deps import WRITE, RegistryDep, ServiceDep, SettingsDep
 from server.service import require_allocator
 from server.validation import require_finite, require_limits
 
 router = APIRouter(tags=["plans"])
 
 
-@router.post("/plans")
+@router.post("/plans", dependencies=[WRITE])
 async def plan_mission(
     mission: Mission,
     registry: RegistryDep,

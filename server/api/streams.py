@@ -19,6 +19,7 @@ from fastapi import APIRouter, Query, WebSocket, WebSocketDisconnect
 
 from server.api.deps import MAX_ID, MissionId
 from server.api.vehicles import fleet
+from server.auth import stream_allowed
 from server.execution.lifecycle import ACTIVE
 from server.service import MissionService
 
@@ -106,6 +107,9 @@ async def _pump(
     ws: WebSocket, queue: DropOldest, produce: Callable[[], Coroutine[Any, Any, None]]
 ) -> None:
     """Send what ``produce`` queues until it ends (``{"end": true}``) or the client leaves."""
+    if not stream_allowed(dict(ws.headers), dict(ws.query_params), ws.app.state):
+        await ws.close(code=4401, reason="a valid bearer token is required")
+        return
     await ws.accept()
     producer = asyncio.get_running_loop().create_task(produce())
     try:

@@ -7,7 +7,7 @@ from typing import Any
 from fastapi import APIRouter
 
 from missions.allocators import allocator_names
-from server.api.deps import RegistryDep, ServiceDep, SettingsDep
+from server.api.deps import READ, RegistryDep, ServiceDep, SettingsDep
 from server.mavlink.vehicles import VehicleRegistry
 from server.settings import Settings
 
@@ -20,13 +20,13 @@ def fleet(registry: VehicleRegistry, settings: Settings) -> list[dict[str, Any]]
     return [{**v.public(), "connected": k in alive} for k, v in sorted(registry.vehicles.items())]
 
 
-@router.get("/vehicles")
+@router.get("/vehicles", dependencies=[READ])
 async def list_vehicles(registry: RegistryDep, settings: SettingsDep) -> list[dict[str, Any]]:
     """Vehicles heard by heartbeat: id, mode, armed, position (ENU m), last seen."""
     return fleet(registry, settings)
 
 
-@router.get("/allocators")
+@router.get("/allocators", dependencies=[READ])
 async def list_allocators() -> list[str]:
     """Names accepted by ``POST /missions?method=``."""
     return allocator_names()
