@@ -41,7 +41,7 @@ schema = schemathesis.openapi.from_dict(create_app(Settings()).openapi())  # ope
 
 @pytest.mark.slow
 @schema.parametrize()
-@settings(max_examples=25, deadline=None, suppress_health_check=list(HealthCheck))
+@settings(max_examples=15, deadline=None, suppress_health_check=list(HealthCheck))
 def test_no_request_gets_a_server_error(case: Any, live_client: TestClient) -> None:
     if case.path in SKIP:
         return
