@@ -70,6 +70,8 @@ class _Follower:
         self.fixed = mission_id
         self.row: MissionRow | None = None
         self.row_id: int | None = None
+        self.row_was_live = False
+        """Whether the row's mission was in memory at the last event (read it again once not)."""
         self.newest_stored: int | None = None
 
     async def event(self) -> dict[str, Any]:
@@ -84,6 +86,8 @@ class _Follower:
             return self.fixed
         if self.service.live:
             return max(self.service.live)
+        if self.row_id is not None:  # it just finished, and left memory: stay on it
+            return self.row_id
         if self.newest_stored is None:
             rows = await asyncio.to_thread(self.service.store.missions, 1)
             self.newest_stored = rows[0].id if rows else 0
@@ -93,10 +97,13 @@ class _Follower:
         target = await self._target()
         if target is None:
             return None
-        if self.row_id != target:  # read once: a live mission's state is in memory
+        live = self.service.live.get(target)
+        left_memory = live is None and self.row_was_live
+        if self.row_id != target or left_memory:  # a live mission's state is in memory
             self.row_id = target
             self.row = await asyncio.to_thread(self.service.store.mission, target)
-        row, live = self.row, self.service.live.get(target)
+        self.row_was_live = live is not None
+        row = self.row
         if row is None:
             return None
         return {

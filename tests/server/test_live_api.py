@@ -92,3 +92,32 @@ def test_page_and_its_scripts_are_served(client: TestClient) -> None:
             assert "://" not in path.read_text(), f"{path.name} names another host"
     assert client.get("/api/v1/health").json()["status"] == "ok"
     assert client.get("/openapi.json").status_code == 200
+
+
+def test_a_followed_stream_sees_the_mission_end_after_it_leaves_memory(
+    client: TestClient, fleet
+) -> None:
+    """What the web view follows: one stream, the newest mission, to its final state."""
+    fleet(2)
+    wait_until(
+        lambda: sum(v["position"] is not None for v in _events(client)[0]["vehicles"]) == 2,
+        10,
+        "two positions",
+    )
+    mission = {"name": "follow", "hold_s": 0.5, "takeoff_alt_m": 5.0,
+               "vehicles": [{"id": 1}, {"id": 2}], "waypoints": [[10.0, 10.0, 5.0]]}  # fmt: skip
+    service = client.app.state.service  # type: ignore[attr-defined]
+    statuses: list[str | None] = []
+    after_memory = 0
+    with client.stream("GET", "/api/v1/live", params={"hz": 10}, timeout=60) as stream:
+        for line in stream.iter_lines():
+            if not line.startswith("data: "):
+                continue
+            followed = json.loads(line.removeprefix("data: "))["mission"]
+            statuses.append(followed["status"] if followed else None)
+            if len(statuses) == 3:
+                assert client.post("/api/v1/missions", json=mission).status_code == 201
+            after_memory += len(statuses) > 3 and not service.flights
+            if after_memory >= 5 or len(statuses) > 600:
+                break
+    assert statuses[-5:] == ["completed"] * 5, statuses[-20:]
