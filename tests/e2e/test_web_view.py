@@ -303,7 +303,7 @@ def test_token_asked_on_401_and_offered_actions_shown(browser: Any, live_stack: 
         assert browser.execute_script("return localStorage.length") == 0
         wait(browser, lambda d: len(markers(d)) == 6, 10, "the fleet from the live stream")
         assert text(browser, "link-state") == "live"
-        assert texts(browser, "#m-actions button") == ["pause"]
+        assert texts(browser, "#m-actions button") == ["pause", "resume", "abort"]
     finally:
         browser.execute_cdp_cmd("Page.removeScriptToEvaluateOnNewDocument", script)
         browser.execute_script("sessionStorage.clear()")
