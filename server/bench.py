@@ -27,6 +27,8 @@ from typing import Any
 
 import httpx
 
+PLAN_QUERY: dict[str, str | float] = {"method": "lns", "time_limit_s": 1.0}
+"""What each plan submitter asks for: a search allocator with a one-second budget."""
 TICK_BUDGET_MS = 100.0
 """A tick's period at the default 10 Hz control rate [ms]."""
 
@@ -144,7 +146,7 @@ async def _load(base: str, mission_id: int, args: argparse.Namespace) -> dict[st
     stop = time.monotonic() + args.seconds
     reads: list[float] = []
     plans: list[float] = []
-    codes: dict[int, int] = {}
+    codes: dict[int | str, int] = {}
     plan_body = {"vehicles": [{"id": k, "position": [5.0 * k, 0.0, 0.0]} for k in range(1, 7)],
                  "waypoints": [[3.0 * k, 30.0, 10.0] for k in range(20)]}  # fmt: skip
     limits = httpx.Limits(max_connections=args.readers + args.submitters)
@@ -153,17 +155,23 @@ async def _load(base: str, mission_id: int, args: argparse.Namespace) -> dict[st
         path = "/vehicles" if k % 2 else f"/missions/{mission_id}"
         while time.monotonic() < stop:
             t = time.perf_counter()
-            reply = await client.get(path)
+            try:
+                code: int | str = (await client.get(path)).status_code
+            except httpx.HTTPError as exc:  # counted, not fatal: the server under load
+                code = type(exc).__name__
             reads.append(1000 * (time.perf_counter() - t))
-            codes[reply.status_code] = codes.get(reply.status_code, 0) + 1
+            codes[code] = codes.get(code, 0) + 1
 
     async def submitter(client: httpx.AsyncClient) -> None:
         while time.monotonic() < stop:
             t = time.perf_counter()
-            reply = await client.post("/plans", params={"method": "lns", "time_limit_s": 1.0},
-                                      json=plan_body)  # fmt: skip
+            try:
+                reply = await client.post("/plans", json=plan_body, params=PLAN_QUERY)
+                code: int | str = reply.status_code
+            except httpx.HTTPError as exc:
+                code = type(exc).__name__
             plans.append(1000 * (time.perf_counter() - t))
-            codes[reply.status_code] = codes.get(reply.status_code, 0) + 1
+            codes[code] = codes.get(code, 0) + 1
 
     async with httpx.AsyncClient(base_url=base, timeout=120, limits=limits) as client:
         await asyncio.gather(*(reader(client, k) for k in range(args.readers)),
