@@ -35,10 +35,12 @@ import numpy as np
 from policies.base import NEAR_MISS_M, FleetObservation
 from policies.guidance import guidance_velocity
 
-ORCA_RADIUS_M: dict[str, float] = {"quad": 0.9, "nano": 0.2}
+ORCA_RADIUS_M: dict[str, float] = {"quad": 1.0, "nano": 0.2}
 """Per-vehicle radius [m] by airframe: twice it is the separation ORCA keeps
-centre to centre (1.8 m for the 1.5 kg quad, above its 1.5 m near-miss
-threshold; 0.4 m for the nano, above its 0.3 m)."""
+centre to centre (2.0 m for the 1.5 kg quad, above its 1.5 m near-miss
+threshold; 0.4 m for the nano, above its 0.3 m). The quad's margin covers its
+velocity lag and the server's telemetry delay: with 1.8 m, two quads crossing
+through the server came within 1.46 m."""
 
 _EPS = 1e-5
 
@@ -115,7 +117,7 @@ class OrcaController:
     def for_near_miss(cls, near_miss_m: float, **kwargs: float) -> OrcaController:
         """The controller whose radius follows an airframe's near-miss distance.
 
-        The radius scales with it from the airframe's own (1.5 m quad -> 0.9 m,
+        The radius scales with it from the airframe's own (1.5 m quad -> 1.0 m,
         0.3 m nano -> 0.2 m), so a stricter near-miss setting keeps vehicles further apart.
         """
         airframe = "quad" if near_miss_m >= 1.0 else "nano"
