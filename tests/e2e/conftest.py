@@ -19,6 +19,8 @@ import pytest
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 
+from sitl.bench import free_base_port  # noqa: E402
+
 
 def free_port(kind: int = socket.SOCK_DGRAM) -> int:
     with socket.socket(socket.AF_INET, kind) as s:
@@ -26,23 +28,8 @@ def free_port(kind: int = socket.SOCK_DGRAM) -> int:
         return int(s.getsockname()[1])
 
 
-def free_port_block(count: int) -> int:
-    """A base port such that base+1 .. base+count are free UDP ports."""
-    for _ in range(50):
-        base = free_port() - count - 1
-        try:
-            socks = []
-            for k in range(1, count + 1):
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(s)
-                s.bind(("127.0.0.1", base + k))
-            return base
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    raise RuntimeError("no free block of UDP ports")
+free_port_block = free_base_port
+"""A base port such that base+1 .. base+count are free UDP ports (the SITL's own finder)."""
 
 
 class GroundStation(threading.Thread):

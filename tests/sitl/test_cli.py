@@ -11,29 +11,9 @@ import time
 
 import pytest
 
+from sitl.bench import free_base_port
 from sitl.cli import build_parser, config_from_args, main
 from sitl.fleet import spawn_point
-
-
-def free_base_port(n: int) -> int:
-    """A base port whose n vehicle ports (base+1 .. base+n) are free right now."""
-    for _ in range(50):
-        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-            s.bind(("127.0.0.1", 0))
-            first = s.getsockname()[1]
-        try:
-            probes = []
-            for port in range(first, first + n):
-                probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                probes.append(probe)
-                probe.bind(("127.0.0.1", port))
-            return first - 1
-        except OSError:
-            continue
-        finally:
-            for probe in probes:
-                probe.close()
-    raise RuntimeError("no free ports")
 
 
 def test_defaults() -> None:
