@@ -580,10 +580,21 @@ class Executor:
         why: str,
         phase: str = "lost",
     ) -> None:
-        """``v`` leaves the mission; its unfinished tasks go to the others at once."""
+        """``v`` leaves the mission; its unfinished tasks go to the others at once.
+
+        A vehicle with no unfinished task (say, lost while landing after its last) is
+        only recorded: there is nothing to re-plan, and a re-plan would disturb the
+        other vehicles' routes for nothing.
+        """
         v.phase, v.detail = phase, why
         self._held.discard(v.vehicle_id)
         self._event(progress, kind, v.vehicle_id, None, why)
+        unfinished = [
+            t for t in v.route[v.cursor :] if progress.tasks[t].status not in ("done", "cancelled")
+        ]
+        if not unfinished:
+            v.detail = f"{why} (after its last task)"
+            return
         if self.realloc is not None and not self.aborting:
             self.realloc.release(v)
             self.realloc.request(f"vehicle {v.vehicle_id} {kind.removeprefix('vehicle_')}")

@@ -5,7 +5,8 @@ knobs: ``drop_share`` drops that share of outgoing packets, ``silent`` stops
 all output (a lost vehicle), ``refuse_arm`` answers arming with DENIED,
 ``ack_delay_s`` holds back the ACK of a command (by MAV_CMD) for that many
 seconds of wall time, ``foreign_acks`` first answers every command as if to
-another peer (ACCEPTED, addressed to a ground station). Like ArduCopter, a
+another peer (ACCEPTED, addressed to a ground station), ``silent_after_land`` goes
+silent once it has acknowledged a LAND (a vehicle lost after its last task). Like ArduCopter, a
 take-off when not on the ground is TEMPORARILY_REJECTED, and every ACK is
 addressed to the system and component that sent the command.
 """
@@ -49,6 +50,7 @@ class FakeVehicle(threading.Thread):
         self.drop_share, self.silent, self.refuse_arm = 0.0, False, False
         self.ack_delay_s: dict[int, float] = {}
         self.foreign_acks = False
+        self.silent_after_land = False
         self.commands: list[int] = []
         """MAV_CMD of every COMMAND_LONG received, in order."""
         self._later: list[tuple[float, mavlink2.MAVLink_message]] = []
@@ -171,6 +173,8 @@ class FakeVehicle(threading.Thread):
             self._later.append((time.monotonic() + delay, ack))
         else:
             self._send(ack)
+        if msg.command == mavlink2.MAV_CMD_NAV_LAND and self.silent_after_land:
+            self.silent = True
 
     def _step(self, dt: float) -> None:
         if self.phase == "takeoff":

@@ -4,8 +4,11 @@ from __future__ import annotations
 
 import json
 
+import pytest
 from fastapi.testclient import TestClient
 
+from missions.plan import Plan
+from server.planning import PlanningPool
 from tests.server.conftest import wait_until
 from tests.server.fake_vehicle import LOITER
 from tests.server.test_missions_api import _connected, _mission
@@ -109,6 +112,47 @@ def test_lossy_link_still_completes(client: TestClient, fleet) -> None:
     assert reply.status_code == 201
     view = _finish(client, reply.json()["id"])
     assert view["status"] == "completed", view["progress"]
+
+
+def test_a_vehicle_lost_after_its_last_task_does_not_fail_the_mission(
+    client: TestClient, fleet, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Nothing of the lost vehicle's is left to re-plan, so nobody else's route is touched.
+
+    A re-plan in flight plans under a short budget; here it returns nothing at all (what
+    an allocator out of time on a loaded machine may do), so a re-plan would leave the
+    other vehicle's pending tasks unassigned and fail the mission.
+    """
+    plans: list[float | None] = []
+    real = PlanningPool.plan
+
+    async def no_replan(self, mission, method, seed, time_limit_s=None):  # type: ignore[no-untyped-def]
+        plans.append(time_limit_s)
+        if time_limit_s is not None:  # a re-plan in flight
+            return Plan(method=method, routes=[])
+        return await real(self, mission, method, seed, time_limit_s)
+
+    monkeypatch.setattr(PlanningPool, "plan", no_replan)
+    vehicles = fleet(2)
+    vehicles[1].silent_after_land = True
+    _connected(client, 2)
+    near_2, far = [[6.0, 2.0, 5.0], [8.0, 2.0, 5.0]], [[-150.0, 150.0, 5.0], [-150.0, 160.0, 5.0]]
+    waypoints = [[10.0, 10.0, 5.0], near_2[0], far[0], near_2[1], far[1]]  # 1, 2, 1, 2, 1
+    mission = _mission(waypoints=waypoints)
+    reply = client.post("/api/v1/missions", params={"method": "sequential"}, json=mission)
+    assert reply.status_code == 201
+    routes = {r["vehicle_id"]: len(r["tasks"]) for r in reply.json()["plan"]["routes"]}
+    assert routes == {1: 3, 2: 2}, routes
+    mission_id = reply.json()["id"]
+    view = _finish(client, mission_id)
+    assert view["status"] == "completed", view["progress"]
+    v2 = view["progress"]["vehicles"]["2"]
+    assert v2["phase"] == "lost" and "telemetry" in v2["detail"], v2
+    assert view["progress"]["vehicles"]["1"]["phase"] == "landed"
+    assert {t["status"] for t in view["progress"]["tasks"].values()} == {"done"}
+    kinds = _kinds(client, mission_id)
+    assert "vehicle_lost" in kinds and "replanning" not in kinds, (kinds, view["plan"])
+    assert plans == [None], (plans, kinds)
 
 
 def test_second_mission_on_the_same_vehicles_is_409(client: TestClient, fleet) -> None:
