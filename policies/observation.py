@@ -79,6 +79,10 @@ class ActionSpec:
     """Vertical set-point limit after the correction [m/s]."""
     base: str = "guidance"
     """What the correction is added to: one of `ACTION_BASES`."""
+    shield: bool = False
+    """Pass base + correction through ORCA as the preferred velocity, so the learned
+    correction can speed a vehicle up or steer it, but not into a neighbour's
+    forbidden half-plane."""
 
     def __post_init__(self) -> None:
         if self.base not in ACTION_BASES:
@@ -93,7 +97,7 @@ class ActionSpec:
 
     def setpoints(self, obs: FleetObservation, actions: np.ndarray,
                   base: np.ndarray | None = None, near_miss_m: float = 1.5) -> np.ndarray:
-        """Base + bounded correction, clipped to each vehicle's speed limits.
+        """Base + bounded correction, clipped to each vehicle's speed limits (then shielded).
 
         ``base`` is `base_velocity` when the caller has it already (it built the
         observation from it); otherwise it is computed here.
@@ -110,6 +114,8 @@ class ActionSpec:
         scale = np.where(speed > vmax, vmax / np.maximum(speed, 1e-9), 1.0)
         v[:, :2] *= scale[:, None]
         v[:, 2] = np.clip(v[:, 2], -self.max_vertical_mps, self.max_vertical_mps)
+        if self.shield:
+            v = _orca(near_miss_m, self.max_vertical_mps).setpoints(obs, preferred=v)
         return v
 
 

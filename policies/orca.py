@@ -127,9 +127,17 @@ class OrcaController:
     def reset(self) -> None:
         """Stateless: nothing to forget."""
 
-    def setpoints(self, obs: FleetObservation) -> np.ndarray:
-        """(N, 3) velocity setpoints [m/s; ENU]: horizontal from ORCA, vertical from guidance."""
-        pref = guidance_velocity(obs, self.gain_per_s, self.max_vertical_mps)
+    def setpoints(self, obs: FleetObservation, preferred: np.ndarray | None = None) -> np.ndarray:
+        """(N, 3) velocity setpoints [m/s; ENU]: horizontal from ORCA, vertical preferred.
+
+        ``preferred`` replaces the guidance law's velocities as what each vehicle
+        would fly alone: ORCA then works as a shield for another controller's
+        set-points, changing only those that some neighbour's half-plane forbids.
+        """
+        if preferred is None:
+            pref = guidance_velocity(obs, self.gain_per_s, self.max_vertical_mps)
+        else:
+            pref = np.array(preferred, dtype=float, copy=True)
         n = len(obs)
         if n == 0:
             return pref

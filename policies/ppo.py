@@ -179,4 +179,4 @@ class PPOController:
             h = np.roll(history[i], 1, axis=0)
             h[0] = actions[i]
             self._history[int(vid)] = h
-        return spec.setpoints(obs, actions, base)
+        return spec.setpoints(obs, actions, base, self.near_miss_m)

@@ -106,6 +106,21 @@ def test_zero_action_on_the_orca_base_is_orca_and_the_base_is_observed() -> None
         ActionSpec(base="rvo")
 
 
+def test_shielded_action_is_orca_applied_to_base_plus_correction() -> None:
+    obs = _fleet(6, spread=0.4)
+    orca = OrcaController.for_near_miss(1.5)
+    plain, shielded = ActionSpec(base="orca"), ActionSpec(base="orca", shield=True)
+    actions = np.random.default_rng(3).uniform(-1.0, 1.0, (6, 3))
+    raw = plain.setpoints(obs, actions, near_miss_m=1.5)
+    out = shielded.setpoints(obs, actions, near_miss_m=1.5)
+    assert np.allclose(out, orca.setpoints(obs, preferred=raw))
+    assert not np.allclose(out, raw)  # this crowd forbids some of the corrections
+    nano = ActionSpec(base="orca", shield=True).setpoints(obs, actions, near_miss_m=0.3)
+    small = OrcaController.for_near_miss(0.3)  # the shield follows the airframe
+    assert np.allclose(nano, small.setpoints(obs, preferred=ActionSpec(base="orca").setpoints(
+        obs, actions, near_miss_m=0.3)))
+
+
 def test_observation_does_not_depend_on_where_the_fleet_is() -> None:
     obs = _fleet(4)
     shifted = FleetObservation(obs.positions + [250.0, -80.0, 0.0], obs.velocities,

@@ -88,6 +88,34 @@ def test_guidance_alone_would_collide_in_the_same_swap() -> None:
     assert min_sep < 0.5
 
 
+def test_preferred_velocity_is_shielded_only_where_a_neighbour_forbids_it() -> None:
+    """As a shield, ORCA keeps another controller's set-point unless it heads into a neighbour."""
+    ctrl = OrcaController()
+    pos = np.array([[-3.0, 0.0, 3.0], [3.0, 0.0, 3.0], [40.0, 40.0, 3.0]])
+    obs = _obs(pos, np.zeros((3, 3)), pos.copy())  # at their targets: guidance says hover
+    preferred = np.array([[4.0, 0.0, 0.5], [-4.0, 0.0, -0.5], [0.0, 3.0, 1.0]])
+    out = ctrl.setpoints(obs, preferred=preferred)
+    assert np.allclose(out[2], preferred[2])  # nobody near: flown as asked
+    assert np.allclose(out[:2, 2], preferred[:2, 2])  # vertical is left to the controller
+    assert out[0, 0] < 3.0 and out[1, 0] > -3.0  # the head-on closing speed is cut
+    assert np.allclose(ctrl.setpoints(obs), 0.0)  # without it: guidance, which hovers here
+    assert np.array_equal(preferred[0], [4.0, 0.0, 0.5])  # the caller's array is not changed
+
+
+def test_shielded_head_on_pair_never_closes_inside_the_orca_distance() -> None:
+    """Set-points aimed straight at each other, shielded, keep the pair 2 radii apart."""
+    ctrl = OrcaController()
+    start = np.array([[-8.0, 0.0, 3.0], [8.0, 0.0, 3.0]])
+    pos, vel = start.copy(), np.zeros_like(start)
+    closest = math.inf
+    for _ in range(int(12.0 / DT)):
+        ram = np.sign(pos[::-1] - pos) * np.array([4.0, 0.0, 0.0])  # each flies at the other
+        vel = ctrl.setpoints(_obs(pos, vel, pos[::-1].copy()), preferred=ram)
+        pos = pos + vel * DT
+        closest = min(closest, float(np.linalg.norm(pos[0] - pos[1])))
+    assert closest > 2.0 * ORCA_RADIUS_M["quad"] - 0.05, closest
+
+
 def test_speed_limit_respected() -> None:
     rng = np.random.default_rng(3)
     ctrl = OrcaController()

@@ -63,15 +63,26 @@ class MavlinkPeer:
         raise TimeoutError(f"no {kind} from {sysid} matching in {timeout_s} s")
 
     def command(
-        self, addr: Address, sysid: int, command: int, *params: float, timeout_s: float = 5.0
-    ) -> int:
-        """Send COMMAND_LONG and return the MAV_RESULT of its COMMAND_ACK."""
+        self, addr: Address, sysid: int, command: int, *params: float, timeout_s: float = 5.0,
+        attempts: int = 1,
+    ) -> int:  # fmt: skip
+        """Send COMMAND_LONG and return the MAV_RESULT of its COMMAND_ACK.
+
+        With ``attempts`` > 1 an unanswered command is sent again, its confirmation
+        field counting the retransmissions, as ground stations do over a lossy link.
+        """
         p = list(params) + [0.0] * (7 - len(params))
-        self.send(self.mav.command_long_encode(sysid, 1, command, 0, *p), addr)
-        ack = self.wait_for(
-            "COMMAND_ACK", sysid, lambda m: m.command == command, timeout_s=timeout_s
-        )
-        return int(ack.result)
+        for attempt in range(attempts):
+            self.send(self.mav.command_long_encode(sysid, 1, command, attempt, *p), addr)
+            try:
+                ack = self.wait_for(
+                    "COMMAND_ACK", sysid, lambda m: m.command == command, timeout_s=timeout_s
+                )
+                return int(ack.result)
+            except TimeoutError:
+                if attempt + 1 >= attempts:
+                    raise
+        raise ValueError(f"attempts must be at least 1, not {attempts}")
 
     def command_int(
         self, addr: Address, sysid: int, command: int, frame: int, params: tuple[float, ...],

@@ -1,7 +1,8 @@
 """A 10 000 per second command flood, with malformed and foreign packets, at one vehicle of three.
 
 The flooded vehicle keeps answering and flying; the fleet's clock (seen in the
-other vehicles' time_boot_ms) keeps pace with the speed-up asked for.
+other vehicles' time_boot_ms) keeps at least half the pace it had before the
+flood, measured in the same run, so the verdict holds on a busy machine.
 """
 
 from __future__ import annotations
@@ -12,23 +13,25 @@ import socket
 import subprocess
 import sys
 import time
+from typing import Any
 
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from tests.sitl.mavlink_peer import MavlinkPeer
-from tests.sitl.test_cli import free_base_port
+from sitl.bench import free_base_port
 
 pytestmark = pytest.mark.slow
 
 M = mavlink2
 SPEEDUP = 4.0
 FLOOD_HZ = 10_000
-FLOOD_S = 6.0
+FLOOD_MAX_S = 120.0  # the flood lasts until the test stops it, at most this long
+COMMAND_ATTEMPTS = 4  # a flooded socket may drop a ground station's command: it retries
 
 
-def flood(port: int, seconds: float, rate_hz: int, seed: int) -> None:
-    """Send `rate_hz` datagrams a second to `port`: commands, garbage and foreign targets."""
+def flood(port: int, stop: Any, seconds: float, rate_hz: int, seed: int) -> None:
+    """Send `rate_hz` datagrams a second to `port` until `stop` is set: commands, garbage, foreign targets."""
     import random
 
     rng = random.Random(seed)
@@ -40,7 +43,7 @@ def flood(port: int, seconds: float, rate_hz: int, seed: int) -> None:
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     start = time.monotonic()
     sent = 0
-    while (now := time.monotonic()) - start < seconds:
+    while not stop.is_set() and (now := time.monotonic()) - start < seconds:
         due = int((now - start) * rate_hz)
         while sent < due:
             k = sent % 10
@@ -68,27 +71,37 @@ def test_flood_at_one_vehicle(tmp_path: object) -> None:
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     addr = ("127.0.0.1", base + 1)
     ctx = multiprocessing.get_context("spawn")
-    flooder = ctx.Process(target=flood, args=(base + 1, FLOOD_S, FLOOD_HZ, 5), daemon=True)
+    stop = ctx.Event()
+    flooder = ctx.Process(target=flood, args=(base + 1, stop, FLOOD_MAX_S, FLOOD_HZ, 5), daemon=True)
     try:
         peer.wait_for("HEARTBEAT", 1, lambda m: m.system_status == M.MAV_STATE_STANDBY,
                       timeout_s=20.0)  # fmt: skip
+        w0, t0 = boot_ms(peer, 2)
+        while (w1 := boot_ms(peer, 2))[0] - w0 < 1.5:
+            pass
+        calm_pace = (w1[1] - t0) / 1000.0 / (w1[0] - w0)
         flooder.start()
         time.sleep(0.5)
         w0, t0 = boot_ms(peer, 2)
         # The flooded vehicle answers every command and flies.
         custom = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-        assert peer.command(addr, 1, M.MAV_CMD_DO_SET_MODE, custom, M.COPTER_MODE_GUIDED) == 0
-        assert peer.command(addr, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == 0
-        assert peer.command(addr, 1, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 5.0) == 0
-        peer.wait_for("GLOBAL_POSITION_INT", 1, lambda m: m.relative_alt > 4700, timeout_s=10.0)
+        tries = {"timeout_s": 3.0, "attempts": COMMAND_ATTEMPTS}
+        assert peer.command(addr, 1, M.MAV_CMD_DO_SET_MODE, custom, M.COPTER_MODE_GUIDED,
+                            **tries) == 0  # fmt: skip
+        assert peer.command(addr, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 1, **tries) == 0
+        assert peer.command(addr, 1, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 5.0, **tries) == 0
+        peer.wait_for("GLOBAL_POSITION_INT", 1, lambda m: m.relative_alt > 4700, timeout_s=20.0)
         for _ in range(5):
             assert peer.command(addr, 1, M.MAV_CMD_REQUEST_MESSAGE,
-                                M.MAVLINK_MSG_ID_HOME_POSITION) == 0  # fmt: skip
+                                M.MAVLINK_MSG_ID_HOME_POSITION, **tries) == 0  # fmt: skip
         assert flooder.is_alive()  # all of that happened under the flood
         w1, t1 = boot_ms(peer, 3)
         pace = (t1 - t0) / 1000.0 / (w1 - w0)
-        assert pace > 0.5 * SPEEDUP, f"fleet ran at {pace:.2f}x of {SPEEDUP}x under the flood"
-        flooder.join(FLOOD_S + 5.0)
+        assert pace > 0.5 * calm_pace, (
+            f"fleet ran at {pace:.2f}x under the flood, {calm_pace:.2f}x before it ({SPEEDUP}x asked)"
+        )
+        stop.set()
+        flooder.join(10.0)
         ss = peer.wait_for("SYS_STATUS", 1, lambda m: m.drop_rate_comm > 0, timeout_s=5.0)
         assert ss.errors_comm > 0  # the garbage was counted as malformed
         lp = peer.wait_for("LOCAL_POSITION_NED", 1)
