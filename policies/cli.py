@@ -149,6 +149,8 @@ def _train_controller(args: argparse.Namespace) -> int:
         near_miss_penalty=args.near_miss_penalty,
         action_base=args.action_base,
         log_std_init=args.log_std_init,
+        shield=args.shield,
+        init_from=args.init_from,
     )
     run_dir = Path(args.resume) if args.resume else Path(args.out)
     try:
@@ -244,6 +246,16 @@ def add_train_subcommands(kinds: argparse._SubParsersAction) -> None:  # type: i
     p.add_argument(
         "--log-std-init", type=float, default=-0.8, help="initial log standard deviation of "
         "the action noise while training"
+    )
+    p.add_argument(
+        "--shield", action="store_true", help="pass the policy's set-points through ORCA, in "
+        "training as in flight: the correction can speed a vehicle up or steer it, but not "
+        "into a neighbour"
+    )
+    p.add_argument(
+        "--init-from", metavar="RUN_DIR", default=None, help="start from RUN_DIR's latest "
+        "checkpoint (weights and normalisation) instead of a fresh network, under this "
+        "run's settings (fine-tuning)"
     )
     p.add_argument("--checkpoint-every", type=int, default=100_000)
     p.add_argument("--eval-every", type=int, default=200_000)

@@ -25,7 +25,7 @@ import sys
 import threading
 import time
 from collections.abc import Iterator
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -96,6 +96,11 @@ class TrainConfig:
     action_base: str = "guidance"
     """What the learned correction is added to (`ActionSpec.base`): ``guidance``, or
     ``orca`` so that the untrained policy (mean action near zero) already flies ORCA."""
+    shield: bool = False
+    """Pass the policy's set-points through ORCA (`ActionSpec.shield`), in training as in flight."""
+    init_from: str | None = None
+    """A run directory whose latest checkpoint (weights and normalisation) this run starts
+    from instead of a fresh network: fine-tuning under another configuration."""
     threads: int = 1
     """torch threads: one, since more threads thrash on a shared 2-core machine."""
     net_arch: list[int] = field(default_factory=lambda: list(NET_ARCH))
@@ -113,6 +118,11 @@ def parse_fleets(text: str) -> list[tuple[str, int]]:
     return out
 
 
+def action_spec(cfg: TrainConfig) -> ActionSpec:
+    """How the run's actions become set-points."""
+    return ActionSpec(base=cfg.action_base, shield=cfg.shield)
+
+
 def make_vec_env(cfg: TrainConfig) -> VehicleVecEnv:
     envs = []
     for k, (model, n) in enumerate(parse_fleets(cfg.fleets)):
@@ -121,7 +131,7 @@ def make_vec_env(cfg: TrainConfig) -> VehicleVecEnv:
             reward=RewardConfig(near_miss=cfg.near_miss_penalty),
             observation=ObservationSpec(neighbours=cfg.neighbours),
             episode_len_sec=cfg.episode_len_sec,
-            action=ActionSpec(base=cfg.action_base),
+            action=action_spec(cfg),
         )
         envs.append(SwarmEnv(env_cfg, seed=cfg.seed * 1000 + k))
     return VehicleVecEnv(envs)
@@ -172,7 +182,7 @@ def export_policy(model: PPO, vecnorm: VecNormalize, cfg: TrainConfig) -> ActorP
     for dst, src in zip(mine, [*linears, model.policy.action_net], strict=True):
         dst.load_state_dict(src.state_dict())
     rms = vecnorm.obs_rms
-    return ActorPolicy(net, spec, ActionSpec(base=cfg.action_base), np.asarray(rms.mean),
+    return ActorPolicy(net, spec, action_spec(cfg), np.asarray(rms.mean),
                        np.asarray(rms.var), vecnorm.clip_obs, vecnorm.epsilon)
 
 
@@ -414,6 +424,8 @@ def train(cfg: TrainConfig, run_dir: Path, resume: bool = False,
         saved.update({"total_steps": cfg.total_steps, "time_limit_min": cfg.time_limit_min})
         cfg = TrainConfig(**saved)
     else:
+        if cfg.init_from:
+            cfg = _source_shape(cfg)
         cfg_file.write_text(json.dumps(asdict(cfg), indent=1))
     command = command or "swarmlink train controller"
     command_file = run_dir / "command.txt"
@@ -429,6 +441,8 @@ def train(cfg: TrainConfig, run_dir: Path, resume: bool = False,
         model = PPO.load(ck / "latest.zip", env=env, device="cpu")
         start_steps = model.num_timesteps
         log.info("resumed %s at %d steps", run_dir, start_steps)
+    elif cfg.init_from:
+        env, model = _initialised_model(cfg, venv, run_dir)
     else:
         env = VecNormalize(venv, norm_obs=True, norm_reward=True, clip_obs=10.0,
                            gamma=cfg.gamma)
@@ -491,6 +505,33 @@ def train(cfg: TrainConfig, run_dir: Path, resume: bool = False,
         log.info("shipped the policy to %s.{pt,json}", DEFAULT_POLICY)
     env.close()
     return meta
+
+
+def _source_shape(cfg: TrainConfig) -> TrainConfig:
+    """``cfg`` with the network shape (layers, neighbours observed) of the run it starts from."""
+    source = Path(cfg.init_from or "") / "config.json"
+    if not source.is_file():
+        raise FileNotFoundError(f"{cfg.init_from} has no config.json to start from")
+    saved = json.loads(source.read_text())
+    return replace(cfg, net_arch=list(saved.get("net_arch", cfg.net_arch)),
+                   neighbours=int(saved.get("neighbours", cfg.neighbours)))
+
+
+def _initialised_model(cfg: TrainConfig, venv: VehicleVecEnv,
+                       run_dir: Path) -> tuple[VecNormalize, PPO]:
+    """A new run's model from another run's latest checkpoint, with this run's optimiser settings."""
+    source = Path(cfg.init_from or "") / "checkpoints"
+    if not (source / "latest.zip").is_file():
+        raise FileNotFoundError(f"{cfg.init_from} has no checkpoint to start from")
+    env = VecNormalize.load(str(source / "latest_vecnorm.pkl"), venv)
+    env.training, env.norm_reward = True, True
+    model = PPO.load(source / "latest.zip", env=env, device="cpu", custom_objects={
+        "learning_rate": cfg.learning_rate, "clip_range": cfg.clip_range, "n_steps": cfg.n_steps,
+        "batch_size": cfg.batch_size, "n_epochs": cfg.n_epochs, "ent_coef": cfg.ent_coef,
+        "tensorboard_log": str(run_dir / "tb")})
+    log.info("starting from %s at its %d steps", cfg.init_from, model.num_timesteps)
+    model.num_timesteps = 0
+    return env, model
 
 
 def export_checkpoint(run_dir: Path, ship: bool = False, command: str | None = None,

@@ -45,6 +45,25 @@ def test_training_resumes_from_its_checkpoint(trained: Path) -> None:
     assert meta["steps"] >= 1536 and meta["config"]["fleets"] == "quad:2,nano:2"
 
 
+def test_fine_tuning_starts_from_another_runs_weights_under_its_own_settings(
+    trained: Path, tmp_path: Path
+) -> None:
+    cfg = TrainConfig(total_steps=128, fleets="quad:2", n_steps=128, batch_size=64, n_epochs=1,
+                      eval_every=10**9, learning_rate=1e-12, shield=True,
+                      init_from=str(trained))
+    meta = train(cfg, tmp_path / "tuned", command="test", eval_policy=False)
+    assert 128 <= meta["steps"] < 1024  # its own step count, not the source's
+    assert meta["config"]["net_arch"] == [32, 32] and meta["config"]["init_from"] == str(trained)
+    tuned = load_policy(tmp_path / "tuned" / "policy" / "ppo_swarm")
+    source = load_policy(trained / "policy" / "ppo_swarm")
+    assert tuned.action_spec.shield and not source.action_spec.shield
+    for a, b in zip(tuned.network.parameters(), source.network.parameters(), strict=True):
+        assert np.allclose(a.detach().numpy(), b.detach().numpy(), atol=1e-5)
+    with pytest.raises(FileNotFoundError, match="no config.json to start from"):
+        train(TrainConfig(total_steps=64, init_from=str(tmp_path / "nothing")),
+              tmp_path / "other", command="test", eval_policy=False)
+
+
 def test_orca_based_training_starts_at_orca_and_ships_its_base(tmp_path: Path) -> None:
     cfg = TrainConfig(total_steps=128, fleets="quad:2", n_steps=64, batch_size=64, n_epochs=1,
                       eval_every=10**9, net_arch=[16], action_base="orca")
