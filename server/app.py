@@ -21,8 +21,10 @@ from policies import make_controller
 from server.api import live, missions, plans, streams, vehicles
 from server.auth import load_or_create_token
 from server.errors import SubmissionError, submission_error_response, validation_error_response
+from server.execution.failsafe import FailsafeGuard
 from server.mavlink.commands import Commander
 from server.mavlink.link import MavlinkLink
+from server.mavlink.params import ParamClient
 from server.mavlink.tlog import TlogWriter
 from server.mavlink.vehicles import VehicleRegistry
 from server.planning import PlanningPool
@@ -71,6 +73,22 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         make_controller(settings.controller, settings.near_miss_m)  # a bad one fails at start
         if not await planner.started(settings.plan_start_wait_s):
             log.warning("planning workers not ready yet; the first plans will wait for them")
+        failsafe = None
+        if settings.gcs_failsafe:
+            params = ParamClient(
+                link,
+                registry,
+                settings.command_timeout_s,
+                settings.command_retries,
+                settings.command_wait_max_s,
+            )
+            failsafe = FailsafeGuard(
+                params,
+                registry,
+                settings.system_id,
+                settings.failsafe_action,
+                settings.failsafe_timeout_s,
+            )
         service = MissionService(
             settings,
             store,
@@ -78,6 +96,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             commander,
             lambda: make_controller(settings.controller, settings.near_miss_m),
             planner,
+            failsafe,
         )
         service.start()
         log.info("controller: %s", settings.controller)
@@ -85,13 +104,17 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         app.state.token = load_or_create_token(settings) if settings.require_token else None
         app.state.link = link
         beat = asyncio.get_running_loop().create_task(_heartbeats(commander))
+        survey = asyncio.get_running_loop().create_task(service.survey_interrupted())
         try:
             yield
         finally:
+            survey.cancel()
+            await service.stop()  # heartbeating on: the vehicles' failsafe stays quiet meanwhile
             beat.cancel()
             with suppress(asyncio.CancelledError):
                 await beat
-            await service.stop()
+            with suppress(asyncio.CancelledError):
+                await survey
             service.writer.close()
             planner.close()
             link.close()

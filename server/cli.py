@@ -59,6 +59,14 @@ def _add_serve(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
         help="near-miss distance [m] for the separation figures and the PPO policy "
         "(default 1.5; 0.3 for nano quads)",
     )
+    p.add_argument(
+        "--no-gcs-failsafe",
+        dest="gcs_failsafe",
+        action="store_false",
+        default=None,
+        help="do not arm the vehicles' ground-station failsafe before flying them (default: "
+        "armed, RTL 3 s after the server's heartbeat stops; for vehicles with their own policy)",
+    )
     p.add_argument("--log-level", default="INFO")
     p.add_argument("--log-style", choices=("plain", "json"), default="plain")
     p.set_defaults(func=_serve)
@@ -91,6 +99,7 @@ def _serve(args: argparse.Namespace) -> int:
             log_style=args.log_style,
             controller=args.controller,
             near_miss_m=args.near_miss,
+            gcs_failsafe=args.gcs_failsafe,
         )
         _probe_udp(settings.mavlink)
     except (ValidationError, OSError, ValueError) as exc:

@@ -26,11 +26,12 @@ from missions.model import Mission, Target
 from missions.plan import Plan
 from policies.base import Controller
 from server.errors import SubmissionError, submission_error_response
-from server.execution.executor import Executor, cancel_and_wait
+from server.execution.executor import AVOID_ALT_M, Executor, cancel_and_wait
+from server.execution.failsafe import FailsafeGuard, saved_from
 from server.execution.lifecycle import ACTIVE, FINAL, IllegalTransition, MissionState
 from server.execution.progress import MissionProgress
 from server.execution.reallocation import Reallocator
-from server.mavlink.commands import Commander
+from server.mavlink.commands import Commander, CommandError
 from server.mavlink.vehicles import VehicleRegistry
 from server.planning import PlanningPool
 from server.settings import Settings
@@ -77,8 +78,10 @@ class MissionService:
         commander: Commander,
         controllers: Callable[[], Controller],
         planner: PlanningPool,
+        failsafe: FailsafeGuard | None = None,
     ) -> None:
         self.settings = settings
+        self.failsafe = failsafe
         self.planner = planner
         self.store = store
         self.registry = registry
@@ -232,16 +235,17 @@ class MissionService:
             self.controllers(),
             self.record_event,
             replan,
+            self.failsafe,
         )
 
     def _refuse_if_stopping(self) -> None:
         if self._stopping is not None:
             raise SubmissionError(503, "the server is shutting down")
 
-    async def _fly(self, flight: Flight) -> None:
+    async def _fly(self, flight: Flight, resume: bool = False) -> None:
         progress = flight.progress
         try:
-            await flight.executor.fly(flight.mission, progress)
+            await flight.executor.fly(flight.mission, progress, resume)
         except asyncio.CancelledError:
             if progress.status not in FINAL:
                 progress.status = MissionState.INTERRUPTED
@@ -323,19 +327,25 @@ class MissionService:
             raise SubmissionError(404, f"no mission {mission_id}")
         state = MissionState(row.status)
         if state is MissionState.INTERRUPTED and action == "abort":
-            self._abort_interrupted(mission_id, row.plan)
+            self._abort_interrupted(mission_id, row.plan, row.progress or {})
             await self.writer.flush()
             return self.view(mission_id) or {}
         if state is MissionState.INTERRUPTED and action == "resume":
-            raise SubmissionError(
-                409, f"mission {mission_id} is interrupted: resuming it is not supported yet"
-            )
+            self._refuse_if_stopping()
+            await self._resume_interrupted(mission_id)
+            return self.view(mission_id) or {}
         raise SubmissionError(
             409, f"mission {mission_id} is {state.value}: it cannot be {ACTIONS[action]}"
         )
 
-    def _abort_interrupted(self, mission_id: int, plan: dict[str, Any]) -> None:
-        """Abort a mission a previous run left: LAND its vehicles that are still armed."""
+    def _abort_interrupted(
+        self, mission_id: int, plan: dict[str, Any], snapshot: dict[str, Any]
+    ) -> None:
+        """Abort a mission a previous run left: LAND its vehicles that are still armed.
+
+        The failsafe values the server set on them are written back too (LAND is not
+        overridden by a ground-station failsafe, so this is safe while they land).
+        """
         ids = [int(r["vehicle_id"]) for r in plan.get("routes", [])]
         up = [k for k in ids if (v := self.registry.vehicles.get(k)) is not None and v.armed]
         for k in up:
@@ -344,6 +354,137 @@ class MissionService:
         self.writer.submit(self.store.add_event, mission_id, 0.0, "aborted", None, None,
                            f"landing {up}")  # fmt: skip
         self._write(mission_id, status=MissionState.ABORTED.value)
+        saved = saved_from(snapshot)
+        if self.failsafe is not None and saved:
+            task = asyncio.get_running_loop().create_task(self._restore_stored(mission_id, saved))
+            task.add_done_callback(_log_failure)
+
+    async def _restore_stored(self, mission_id: int, saved: dict[int, Any]) -> None:
+        assert self.failsafe is not None
+        for sysid, values in sorted(saved.items()):
+            try:
+                detail = await self.failsafe.restore(sysid, values)
+                kind = "failsafe_restored"
+            except CommandError as exc:
+                detail, kind = str(exc), "failsafe_not_restored"
+            self.writer.submit(self.store.add_event, mission_id, 0.0, kind, sysid, None, detail)
+
+    async def _resume_interrupted(self, mission_id: int) -> None:
+        """Fly an interrupted mission on: its open tasks re-planned from where the vehicles are.
+
+        Tasks done before the interruption (the stored snapshot, and every ``done``
+        event, which is written as it happens) stay done. 409 when a vehicle is not
+        connected or is held by another mission, or the mission had tasks added in
+        flight (they are not in the stored submission).
+        """
+        row = self.store.mission(mission_id)
+        assert row is not None
+        snapshot = row.progress or {}
+        mission = Mission.model_validate(row.submitted)
+        plan = Plan.model_validate(row.plan)
+        known = {s.id for s in mission.task_specs()}
+        added = sorted(set(snapshot.get("tasks", {})) - known)
+        if added:
+            raise SubmissionError(
+                409, f"mission {mission_id} had tasks added in flight ({', '.join(added[:5])}): "
+                "it cannot be resumed; abort it and submit the rest",
+            )  # fmt: skip
+        ids = [r.vehicle_id for r in plan.routes]
+        held = self.held_vehicles()
+        taken = sorted(k for k in ids if k in held or k in self._reserved)
+        if taken:
+            raise SubmissionError(
+                409, f"vehicles {taken} of mission {mission_id} are held by another mission"
+            )
+        alive = {v.system_id: v for v in self.registry.alive(self.settings.vehicle_timeout_s)}
+        missing = [k for k in ids if k not in alive or alive[k].position is None]
+        if missing:
+            raise SubmissionError(
+                409, f"mission {mission_id} cannot be resumed: vehicles {missing} are not "
+                f"connected (connected: {sorted(alive) or 'none'})",
+            )  # fmt: skip
+        done = self._done_tasks(mission_id, snapshot)
+        cancelled = {
+            k for k, t in snapshot.get("tasks", {}).items() if t.get("status") == "cancelled"
+        }
+        planned = mission.with_positions(
+            {k: p for k in ids if (p := alive[k].position) is not None}, override=True
+        )
+        progress = MissionProgress.from_plan(mission_id, planned, plan)
+        progress.status = MissionState.INTERRUPTED
+        progress.failsafe = saved_from(snapshot)
+        for task in progress.tasks.values():
+            old = snapshot.get("tasks", {}).get(task.task_id, {})
+            if task.task_id in done:
+                task.status, task.done_s = "done", old.get("done_s")
+            elif task.task_id in cancelled:
+                task.status = "cancelled"
+            else:
+                task.status, task.vehicle_id = "pending", None
+        found = []
+        for v in progress.vehicles.values():
+            old = snapshot.get("vehicles", {}).get(str(v.vehicle_id), {})
+            v.distance_m = float(old.get("distance_m") or 0.0)
+            state = alive[v.vehicle_id]
+            up = state.armed and state.position is not None and state.position[2] > AVOID_ALT_M
+            if old.get("home") is not None:
+                v.home = tuple(old["home"])  # type: ignore[assignment]
+            v.route = [t for t in v.route if t in done]
+            v.cursor = len(v.route)
+            v.phase = "rejoin" if up else "preflight"
+            found.append(f"{v.vehicle_id}: {'in the air' if up else 'on the ground'}")
+        flight = Flight(planned, progress, self._executor(row.method, 0))
+        self.flights[mission_id] = flight  # from here on, it is a live mission
+        left = len(progress.tasks) - len(done) - len(cancelled)
+        summary = f"{len(done)} tasks done before, {left} to fly; vehicles " + "; ".join(found)
+        self.record_event(progress, "resuming", None, None, summary)
+        flight.task = asyncio.get_running_loop().create_task(self._fly(flight, resume=True))
+
+    def _done_tasks(self, mission_id: int, snapshot: dict[str, Any]) -> set[str]:
+        """Tasks done before an interruption: by the stored snapshot and by the events."""
+        done = {k for k, t in snapshot.get("tasks", {}).items() if t.get("status") == "done"}
+        done |= {e.task_id for e in self.store.events(mission_id) if e.kind == "done" and e.task_id}
+        return done
+
+    async def survey_interrupted(self) -> dict[int, str]:
+        """Record, per interrupted mission, what its vehicles are doing; commands nothing.
+
+        Listens up to ``survey_wait_s`` for every vehicle of those missions to send a
+        heartbeat and a position, then writes one ``found`` event per mission (armed,
+        mode, position, or not heard). Returns mission id -> what was recorded.
+        """
+        missions = {}
+        for mission_id in await asyncio.to_thread(self.store.interrupted):
+            row = self.store.mission(mission_id)
+            if row is not None:
+                missions[mission_id] = [int(r["vehicle_id"]) for r in row.plan.get("routes", [])]
+        wanted = {k for ids in missions.values() for k in ids}
+        deadline = asyncio.get_running_loop().time() + self.settings.survey_wait_s
+        while wanted and asyncio.get_running_loop().time() < deadline:
+            if all(self._heard(k) for k in wanted):
+                break
+            await asyncio.sleep(0.1)
+        found = {}
+        for mission_id, ids in missions.items():
+            found[mission_id] = "; ".join(self._describe(k) for k in ids)
+            self.writer.submit(
+                self.store.add_event, mission_id, 0.0, "found", None, None, found[mission_id]
+            )
+            log.warning("interrupted mission %d: %s", mission_id, found[mission_id])
+        await self.writer.flush()
+        return found
+
+    def _heard(self, sysid: int) -> bool:
+        state = self.registry.vehicles.get(sysid)
+        return state is not None and state.heartbeats > 0 and state.position is not None
+
+    def _describe(self, sysid: int) -> str:
+        state = self.registry.vehicles.get(sysid)
+        if not self._heard(sysid) or state is None or state.position is None:
+            return f"vehicle {sysid} not heard"
+        x, y, z = state.position
+        armed = "armed" if state.armed else "disarmed"
+        return f"vehicle {sysid} {armed} {state.mode} at ({x:.1f}, {y:.1f}, {z:.1f})"
 
     def record_event(
         self,
@@ -422,6 +563,7 @@ class MissionService:
             still_up = sorted(k for r in results for k in r)
             if still_up:
                 log.warning("vehicles %s still armed after %.0f s", still_up, wait_s)
+        await asyncio.gather(*(f.executor.restore_failsafe(f.progress) for f in flights))
         for f in flights:
             self._save(f.progress)
         if self._snapshots is not None:

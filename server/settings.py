@@ -93,6 +93,32 @@ class Settings(BaseSettings):
         description="How long a stopping server waits for the vehicles it told to land to "
         "report disarmed [s, wall]; a real vehicle goes on landing by itself.",
     )
+    gcs_failsafe: bool = Field(
+        True,
+        description="Before flying a vehicle, arm its ground-station failsafe (FS_GCS_ENABLE, "
+        "FS_GCS_TIMEOUT, SYSID_MYGCS = system_id) so that it returns and lands by itself if the "
+        "server stops heartbeating; the previous values are restored on release. Off: for "
+        "vehicles with their own policy.",
+    )
+    failsafe_action: Literal["rtl", "land"] = Field(
+        "rtl", description="What a vehicle does when the server's heartbeat stops: RTL or LAND."
+    )
+    failsafe_timeout_s: float = Field(
+        3.0,
+        ge=2.0,
+        le=120.0,
+        allow_inf_nan=False,
+        description="Seconds without the server's heartbeat before the failsafe acts [s, wall; "
+        "written to FS_GCS_TIMEOUT in the vehicle's seconds, x its clock rate for a SITL "
+        "running faster than real time, within ArduCopter's 2-120 s].",
+    )
+    survey_wait_s: float = Field(
+        5.0,
+        gt=0,
+        allow_inf_nan=False,
+        description="At start, how long to listen for the vehicles of an interrupted mission "
+        "before recording what was found [s, wall].",
+    )
     default_allocator: str = Field(
         "hungarian", description="Allocator used when a mission names none."
     )

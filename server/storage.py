@@ -115,6 +115,12 @@ class Store:
                 count += 1
             return count
 
+    def interrupted(self) -> list[int]:
+        """Ids of the missions that are ``interrupted`` (to resume or abort), oldest first."""
+        with self.sessions() as s:
+            query = select(MissionRow.id).where(MissionRow.status == "interrupted")
+            return list(s.scalars(query.order_by(MissionRow.id)))
+
     def add_mission(
         self,
         name: str,

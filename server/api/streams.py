@@ -81,18 +81,23 @@ async def mission_stream(
     queue = DropOldest()
     last = after
 
-    async def produce() -> None:
+    async def events() -> None:
         nonlocal last
+        for event in await asyncio.to_thread(service.store.events, mission_id, last):
+            last = event.id
+            queue.put({"event": _event(event), "dropped": queue.dropped})
+
+    async def produce() -> None:
         while True:
-            for event in await asyncio.to_thread(service.store.events, mission_id, last):
-                last = event.id
-                queue.put({"event": _event(event), "dropped": queue.dropped})
+            await events()
             live = service.live.get(mission_id)
             view = await asyncio.to_thread(service.view, mission_id) if live is None else None
             status = live.status.value if live is not None else (view or {}).get("status")
             tasks = live.snapshot()["tasks"] if live is not None else None
             queue.put({"state": status, "tasks": tasks, "dropped": queue.dropped})
             if live is None or live.status not in ACTIVE and live.finished():
+                await service.writer.flush()  # the final events may still be on their way
+                await events()
                 queue.put({"end": True})
                 return
             await asyncio.sleep(1.0 / hz)

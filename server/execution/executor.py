@@ -30,6 +30,7 @@ import numpy as np
 from missions.model import Mission
 from missions.plan import Plan
 from policies.base import Controller, FleetObservation
+from server.execution.failsafe import FailsafeGuard
 from server.execution.lifecycle import MissionState, check
 from server.execution.progress import (
     TERMINAL_PHASES,
@@ -74,8 +75,11 @@ class Executor:
         controller: Controller,
         on_event: EventSink,
         planner: Planner | None = None,
+        failsafe: FailsafeGuard | None = None,
     ) -> None:
         self.settings = settings
+        self.failsafe = failsafe
+        """Arms each vehicle's ground-station failsafe before it flies (None: left alone)."""
         self.planner = planner
         """Plans a sub-mission with the mission's allocator (re-allocation in flight)."""
         self.realloc: Reallocator | None = None
@@ -95,8 +99,12 @@ class Executor:
         self._paused_s = 0.0
         """Vehicle time spent paused, not counted against the mission timeout [s]."""
 
-    async def fly(self, mission: Mission, progress: MissionProgress) -> None:
-        """Fly ``mission`` to the end (completed, aborted, failed or timed out)."""
+    async def fly(self, mission: Mission, progress: MissionProgress, resume: bool = False) -> None:
+        """Fly ``mission`` to the end (completed, aborted, failed or timed out).
+
+        ``resume``: an interrupted mission, whose open tasks are re-planned first from
+        the vehicles' live positions; its airborne vehicles are in phase ``rejoin``.
+        """
         wall0 = time.monotonic()
         self._mission = mission
         self.realloc = self._reallocator(mission, progress)
@@ -105,9 +113,16 @@ class Executor:
         self.controller.reset()
         progress.ticks = TickTimes(self.settings.tick_window)
         self._set_state(progress, MissionState.RUNNING, f"{len(progress.vehicles)} vehicles")
+        if resume:
+            await self.realloc.replan_now("resumed")
+            for v in progress.vehicles.values():
+                if v.phase == "preflight" and v.current_task is None:
+                    v.phase = "idle"
         for v in progress.vehicles.values():
             if v.phase == "preflight":
                 self._preflights[v.vehicle_id] = self._spawn(self._preflight(mission, progress, v))
+            elif v.phase == "rejoin":
+                self._preflights[v.vehicle_id] = self._spawn(self._rejoin(mission, progress, v))
         wake = self.registry.position_event()
         last_tick = last_now = -math.inf
         try:
@@ -138,6 +153,7 @@ class Executor:
             for task in list(self._pending):
                 task.cancel()
             progress.wall_s = time.monotonic() - wall0
+        await self.restore_failsafe(progress)
         self._finish(progress)
 
     def _reallocator(self, mission: Mission, progress: MissionProgress) -> Reallocator:
@@ -262,6 +278,7 @@ class Executor:
     ) -> None:
         sysid = v.vehicle_id
         try:
+            await self._arm_failsafe(progress, sysid)
             await self.commander.set_rate(sysid, 32, self.settings.telemetry_hz)
             await self.commander.set_mode(sysid, "GUIDED")
             await self.commander.arm(sysid)
@@ -274,6 +291,54 @@ class Executor:
         v.phase = "takeoff"
         v.takeoff_s = self.registry.vehicles[sysid].time_s
         self._event(progress, "takeoff", sysid, None, f"to {mission.takeoff_alt_m:.1f} m")
+
+    async def _rejoin(
+        self, mission: Mission, progress: MissionProgress, v: VehicleProgress
+    ) -> None:
+        """A resumed mission's vehicle still in the air: take it back in GUIDED, fly on."""
+        sysid = v.vehicle_id
+        try:
+            await self._arm_failsafe(progress, sysid)
+            await self.commander.set_rate(sysid, 32, self.settings.telemetry_hz)
+            await self.commander.set_mode(sysid, "GUIDED")
+        except CommandError as exc:
+            self._vehicle_failed(progress, v, str(exc))
+            return
+        self._preflights.pop(sysid, None)
+        self._mark(sysid)
+        v.phase = "flying"
+        v.takeoff_s = self.registry.vehicles[sysid].time_s
+        self._event(progress, "rejoined", sysid, None, "in the air, GUIDED")
+        self._start_task(mission, progress, v)
+
+    async def _arm_failsafe(self, progress: MissionProgress, sysid: int) -> None:
+        """Set the vehicle's ground-station failsafe, keeping its own values to restore."""
+        if self.failsafe is None:
+            return
+        saved, detail = await self.failsafe.arm(sysid, progress.failsafe.get(sysid))
+        progress.failsafe[sysid] = saved
+        self._event(progress, "failsafe_set", sysid, None, detail)
+
+    async def restore_failsafe(self, progress: MissionProgress) -> None:
+        """Release: write back each vehicle's own failsafe values (bounded; silent ones skipped)."""
+        if self.failsafe is None or not progress.failsafe:
+            return
+        guard = self.failsafe
+        alive = {s.system_id for s in self.registry.alive(self.settings.vehicle_timeout_s)}
+
+        async def one(sysid: int) -> None:
+            if sysid not in alive:
+                self._event(progress, "failsafe_not_restored", sysid, None, "vehicle not heard")
+                return
+            try:
+                detail = await guard.restore(sysid, progress.failsafe[sysid])
+            except CommandError as exc:
+                self._event(progress, "failsafe_not_restored", sysid, None, str(exc))
+                return
+            progress.failsafe.pop(sysid, None)
+            self._event(progress, "failsafe_restored", sysid, None, detail)
+
+        await asyncio.gather(*(one(k) for k in sorted(progress.failsafe)))
 
     async def _land(self, progress: MissionProgress, v: VehicleProgress) -> None:
         try:

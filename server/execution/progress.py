@@ -67,7 +67,8 @@ class TaskProgress:
 class VehicleProgress:
     """One vehicle's life: preflight -> takeoff -> flying -> returning -> landing -> landed.
 
-    Or ``idle`` (no task), ``lost`` (telemetry stopped), ``failed`` (a command failed).
+    Or ``idle`` (no task), ``lost`` (telemetry stopped), ``failed`` (a command failed),
+    ``rejoin`` (a resumed mission's vehicle found in the air, taken back in GUIDED).
     """
 
     vehicle_id: int
@@ -115,6 +116,8 @@ class MissionProgress:
     separation: SeparationMonitor | None = None
     ticks: TickTimes = field(default_factory=lambda: TickTimes())
     """Wall time of the latest control ticks (telemetry to setpoints sent)."""
+    failsafe: dict[int, dict[str, dict[str, float]]] = field(default_factory=dict)
+    """Per vehicle, its failsafe parameters before the server armed its own (to restore)."""
 
     @classmethod
     def from_plan(cls, mission_id: int, mission: Mission, plan: Plan) -> MissionProgress:
@@ -167,6 +170,7 @@ class MissionProgress:
             **self.separation_summary(),
             "vehicles": {str(k): _public_vehicle(v) for k, v in self.vehicles.items()},
             "tasks": {k: asdict(t) for k, t in self.tasks.items()},
+            "failsafe": {str(k): v for k, v in self.failsafe.items()},
         }
 
     def results(self) -> dict[str, Any]:
@@ -214,4 +218,5 @@ def _public_vehicle(v: VehicleProgress) -> dict[str, Any]:
         "takeoff_s": v.takeoff_s,
         "landed_s": v.landed_s,
         "detail": v.detail,
+        "home": v.home,
     }

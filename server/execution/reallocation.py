@@ -22,7 +22,7 @@ from server.execution.replan import IN_PROGRESS, OPEN, build, routes
 
 log = logging.getLogger(__name__)
 
-CANDIDATES = frozenset({"preflight", "takeoff", "flying", "returning"})
+CANDIDATES = frozenset({"preflight", "rejoin", "takeoff", "flying", "returning"})
 """Vehicle phases that can take new tasks (a returning vehicle turns back)."""
 
 Planner = Callable[[Mission], Awaitable[Plan]]
@@ -60,6 +60,10 @@ class Reallocator:
             self._again = True
             return
         self._task = asyncio.get_running_loop().create_task(self._run(why))
+
+    async def replan_now(self, why: str) -> None:
+        """Re-plan the open tasks and wait for it (a resumed mission, before it flies)."""
+        await self._replan(why)
 
     def cancel(self) -> None:
         if self._task is not None:

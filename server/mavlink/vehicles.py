@@ -54,6 +54,20 @@ class VehicleState:
     """Heartbeats heard so far: mode and armed are as fresh as the latest one."""
     last_seen: float = field(default_factory=time.monotonic)
     """Wall clock (monotonic) of the latest message [s]."""
+    clock_anchor: tuple[float, float] | None = None
+    """(wall [s, monotonic], vehicle clock [s]) of the first position since its clock started."""
+    position_wall: float = 0.0
+    """Wall clock (monotonic) of the latest position [s]."""
+
+    def clock_rate(self, min_wall_s: float = 0.5) -> float | None:
+        """Vehicle seconds per wall second since the anchor (a SITL's speed-up); None: too soon."""
+        if self.clock_anchor is None:
+            return None
+        wall0, clock0 = self.clock_anchor
+        elapsed = self.position_wall - wall0
+        if elapsed < min_wall_s:
+            return None
+        return (self.time_s - clock0) / elapsed
 
     def public(self) -> dict[str, object]:
         """The JSON-friendly view served by the API."""
@@ -191,6 +205,10 @@ class VehicleRegistry:
         state.position = ned_to_enu((msg.x, msg.y, msg.z))
         state.velocity = ned_to_enu((msg.vx, msg.vy, msg.vz))
         state.time_s = msg.time_boot_ms / 1000.0
+        state.position_wall = time.monotonic()
+        anchor = state.clock_anchor
+        if anchor is None or state.time_s < anchor[1]:  # first position, or a rebooted vehicle
+            state.clock_anchor = (state.position_wall, state.time_s)
         for event in self._position_events:
             event.set()
 

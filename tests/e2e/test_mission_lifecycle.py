@@ -2,7 +2,9 @@
 SIGKILL the server mid-flight and restart it on the same database.
 
 What the vehicles did is read from an independent pymavlink listener on the
-ground-station port, not from the server.
+ground-station port, not from the server. The server runs with its ground-station
+failsafe off (``SWARMLINK_GCS_FAILSAFE=false``), so the killed server leaves its
+vehicles in the air, and the abort after the restart is what lands them.
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ import subprocess
 import sys
 import time
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import httpx
@@ -52,9 +55,23 @@ def _mode(stack: Stack, k: int) -> tuple[bool, int] | None:
     return states[-1] if states else None
 
 
+@pytest.fixture
+def no_gcs_failsafe(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    """The server processes started after this inherit the setting (failsafe off).
+
+    They also start in ``tmp_path``: the SITL keeps the parameters set on its vehicles
+    under ./data/sitl, and a run whose fleet stopped before its server could restore them
+    would leave a failsafe armed there.
+    """
+    monkeypatch.setenv("SWARMLINK_GCS_FAILSAFE", "false")
+    monkeypatch.chdir(tmp_path)
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("stack", [(4, 10.0)], indirect=True)
-def test_two_missions_pause_resume_abort_and_a_server_killed_mid_flight(stack: Stack) -> None:
+def test_two_missions_pause_resume_abort_and_a_server_killed_mid_flight(
+    no_gcs_failsafe: None, stack: Stack
+) -> None:
     with httpx.Client(base_url=stack.base, timeout=30) as client:
         stack.wait_ready(client)
         first = client.post("/missions", json=_mission([1, 2], 15.0))
@@ -89,8 +106,15 @@ def test_two_missions_pause_resume_abort_and_a_server_killed_mid_flight(stack: S
 
     server = stack.procs[0]
     server.send_signal(signal.SIGKILL)
+    killed = time.monotonic()
     server.wait(timeout=10)
     restarted = _restart_server(stack)
+    # Failsafe off: nothing makes them leave. 5 s wall is 50 s of their clock (>> the 30 s
+    # the failsafe would have waited at this speed-up).
+    _until(lambda: time.monotonic() - killed > 5.0, 10, "5 s after the kill", stack)
+    for k in (1, 2):
+        assert _mode(stack, k) == (True, mavlink2.COPTER_MODE_GUIDED), (k, _mode(stack, k))
+        assert stack.gcs.altitude(k) > 2.0
     try:
         with httpx.Client(base_url=stack.base, timeout=30) as client:
             _until(lambda: client.get("/health").status_code == 200, 120, "the restart", stack)

@@ -6,7 +6,9 @@ all output (a lost vehicle), ``refuse_arm`` answers arming with DENIED,
 ``ack_delay_s`` holds back the ACK of a command (by MAV_CMD) for that many
 seconds of wall time, ``foreign_acks`` first answers every command as if to
 another peer (ACCEPTED, addressed to a ground station), ``silent_after_land`` goes
-silent once it has acknowledged a LAND (a vehicle lost after its last task). Like ArduCopter, a
+silent once it has acknowledged a LAND (a vehicle lost after its last task),
+``params`` holds the few parameters it answers PARAM_REQUEST_READ / PARAM_SET for
+(ArduCopter's failsafe defaults; ``param_sets`` records each set). Like ArduCopter, a
 take-off when not on the ground is TEMPORARILY_REJECTED, and every ACK is
 addressed to the system and component that sent the command.
 """
@@ -51,6 +53,12 @@ class FakeVehicle(threading.Thread):
         self.ack_delay_s: dict[int, float] = {}
         self.foreign_acks = False
         self.silent_after_land = False
+        self.params: dict[str, float] = {
+            "SYSID_MYGCS": 255.0, "FS_GCS_ENABLE": 0.0, "FS_GCS_TIMEOUT": 5.0,
+        }  # fmt: skip
+        self.param_sets: list[tuple[str, float]] = []
+        self.clip: dict[str, float] = {}
+        """Parameters the vehicle keeps at this value whatever is set (a refused PARAM_SET)."""
         self.commands: list[int] = []
         """MAV_CMD of every COMMAND_LONG received, in order."""
         self._later: list[tuple[float, mavlink2.MAVLink_message]] = []
@@ -130,10 +138,27 @@ class FakeVehicle(threading.Thread):
             self.received.append(kind)
             if kind == "COMMAND_LONG" and msg.target_system == self.sysid:
                 self._command(msg)
+            elif kind in ("PARAM_REQUEST_READ", "PARAM_SET") and msg.target_system == self.sysid:
+                self._param(msg)
             elif kind == "SET_POSITION_TARGET_LOCAL_NED" and msg.target_system == self.sysid:
                 if self.mode == GUIDED and self.phase == "air":
                     self.cmd_vel = [msg.vy, msg.vx, -msg.vz]
         return True
+
+    def _param(self, msg: mavlink2.MAVLink_message) -> None:
+        name = msg.param_id.rstrip("\x00") if isinstance(msg.param_id, str) else ""
+        if name not in self.params:
+            return
+        if msg.get_type() == "PARAM_SET":
+            self.params[name] = self.clip.get(name, float(msg.param_value))
+            self.param_sets.append((name, float(msg.param_value)))
+        names = list(self.params)
+        self._send(
+            self.mav.param_value_encode(
+                name.encode(), self.params[name], mavlink2.MAV_PARAM_TYPE_REAL32,
+                len(names), names.index(name),
+            )
+        )  # fmt: skip
 
     def _send_due(self) -> None:
         now = time.monotonic()
