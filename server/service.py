@@ -482,7 +482,7 @@ class MissionService:
         state = self.registry.vehicles.get(sysid)
         if not self._heard(sysid) or state is None or state.position is None:
             return f"vehicle {sysid} not heard"
-        x, y, z = state.position
+        x, y, z = (round(c, 1) + 0.0 for c in state.position)  # + 0.0: no "-0.0"
         armed = "armed" if state.armed else "disarmed"
         return f"vehicle {sysid} {armed} {state.mode} at ({x:.1f}, {y:.1f}, {z:.1f})"
 

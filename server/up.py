@@ -7,6 +7,11 @@ inherited (a background job of a non-interactive shell starts with SIGINT
 ignored): the server first, whose shutdown lands every airborne vehicle and
 arms none, then the fleet. The children run in their own process group, so a
 Ctrl-C at the terminal reaches only this process, which stops them in that order.
+
+Run again on the data directory of a run whose server crashed (``--data-dir``),
+it finds the interrupted mission, says what its vehicles are doing, and by
+default stops there: ``--resume`` flies the rest of it, ``--abort-interrupted``
+lands its vehicles and flies the mission given.
 """
 
 from __future__ import annotations
@@ -108,7 +113,11 @@ def add_up(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         help="start a local SITL fleet and the server, fly a mission, print results",
         description="Start N simulated vehicles and the mission server as separate processes, "
         "submit a mission over HTTP, follow it with a progress bar and print a "
-        "results table. Exit status 0 when every task was completed.",
+        "results table. Exit status 0 when every task was completed. On the data directory "
+        "of a run whose server crashed, it reports the interrupted mission and what its "
+        "vehicles are doing, and flies nothing unless told: --resume finishes that mission "
+        "(tasks done before the crash are not flown again), --abort-interrupted lands its "
+        "vehicles and flies --mission; with neither it exits with status 3.",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     p.add_argument("--mission", type=Path, default=DEFAULT_MISSION, help="mission JSON file")
@@ -147,6 +156,26 @@ def add_up(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         help="server data directory (default: a fresh temporary one)",
     )
     p.add_argument("--timeout", type=float, default=600.0, help="give up after this wall time [s]")
+    p.add_argument(
+        "--no-gcs-failsafe",
+        dest="gcs_failsafe",
+        action="store_false",
+        help="do not arm the vehicles' ground-station failsafe (by default each vehicle "
+        "returns and lands by itself 3 s after the server's heartbeat stops)",
+    )
+    after = p.add_mutually_exclusive_group()
+    after.add_argument(
+        "--resume",
+        action="store_true",
+        help="after a crash (same --data-dir): resume the interrupted mission instead of "
+        "flying --mission",
+    )
+    after.add_argument(
+        "--abort-interrupted",
+        action="store_true",
+        help="after a crash (same --data-dir): abort the interrupted mission (its airborne "
+        "vehicles land), then fly --mission",
+    )
     p.set_defaults(func=run_up)
 
 
@@ -243,6 +272,7 @@ def _start_children(
         args.controller,
         "--near-miss",
         str(NEAR_MISS_M[args.model]),
+        *([] if getattr(args, "gcs_failsafe", True) else ["--no-gcs-failsafe"]),
     ]
     children: Children = {}
     stack.callback(_stop_all, children)
@@ -300,6 +330,27 @@ def _fly(
             client.headers["Authorization"] = f"Bearer {token.read_text().strip()}"
         print(f"web view: http://127.0.0.1:{args.http_port}/", file=sys.stderr)
         _wait_for(lambda: _connected(client) >= n, 60, f"{n} vehicles to connect", alive)
+        interrupted = _interrupted(client, alive)
+        if interrupted and not (args.resume or args.abort_interrupted):
+            print(
+                f"mission {interrupted[-1]} was interrupted by a crash of the server: rerun "
+                "with --resume to finish it, or --abort-interrupted to land its vehicles and "
+                "fly --mission",
+                file=sys.stderr,
+            )
+            return INTERRUPTED_EXIT
+        if args.resume and not interrupted:
+            raise RuntimeError(f"--resume: no interrupted mission in {data_dir}")
+        if args.resume:
+            view = _resume(client, interrupted[-1], deadline, alive)
+            print(format_results(view))
+            return 0 if view["status"] == "completed" else 1
+        for mission_id in interrupted:
+            status = client.post(f"/missions/{mission_id}/abort").json().get("status")
+            print(f"mission {mission_id}: {status}", file=sys.stderr)
+        if interrupted:
+            _wait_for(lambda: not any(v["armed"] for v in client.get("/vehicles").json()), 120,
+                      "the interrupted mission's vehicles to land", alive)  # fmt: skip
         reply = client.post(
             "/missions",
             params={"method": args.method, "seed": args.seed},
@@ -313,6 +364,42 @@ def _fly(
     print(format_results(view))
     print(f"logs, database and telemetry log: {data_dir}", file=sys.stderr)
     return 0 if view["status"] == "completed" else 1
+
+
+INTERRUPTED_EXIT = 3
+"""Exit status when an interrupted mission was found and neither --resume nor --abort-... given."""
+FOUND_WAIT_S = 20.0
+"""How long to wait for the server to report what an interrupted mission's vehicles do [s]."""
+
+
+def _interrupted(client: httpx.Client, alive: Callable[[], None]) -> list[int]:
+    """Interrupted missions (oldest first), each with what the server found, printed."""
+    ids = sorted(m["id"] for m in client.get("/missions").json() if m["status"] == "interrupted")
+    for mission_id in ids:
+        found: list[str] = []
+
+        def check(mission_id: int = mission_id, found: list[str] = found) -> bool:
+            found[:] = [e["detail"] for e in _events(client, mission_id) if e["kind"] == "found"]
+            return bool(found)
+
+        _wait_for(check, FOUND_WAIT_S, f"the server's survey of mission {mission_id}", alive)
+        print(f"found interrupted mission {mission_id}: {found[-1]}", file=sys.stderr)
+    return ids
+
+
+def _events(client: httpx.Client, mission_id: int) -> list[dict[str, Any]]:
+    text = client.get(f"/missions/{mission_id}/events").text
+    return [json.loads(x[6:]) for x in text.splitlines() if x.startswith("data: ")]
+
+
+def _resume(
+    client: httpx.Client, mission_id: int, deadline: float, alive: Callable[[], None]
+) -> dict[str, Any]:
+    reply = client.post(f"/missions/{mission_id}/resume")
+    if reply.status_code != 200:
+        raise RuntimeError(f"mission {mission_id} not resumed ({reply.status_code}): {reply.text}")
+    print(f"resuming mission {mission_id}", file=sys.stderr)
+    return _follow(client, mission_id, deadline, alive)
 
 
 def _ready(client: httpx.Client) -> bool:
