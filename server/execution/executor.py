@@ -561,7 +561,13 @@ class Executor:
     def _blocked(
         self, mission: Mission, progress: MissionProgress, v: VehicleProgress, task: TaskProgress
     ) -> bool:
-        """Whether ``v`` must wait: predecessor not done, or another vehicle at the target."""
+        """Whether ``v`` must wait: predecessor not done, or another vehicle working at the target.
+
+        Only a vehicle whose own current task is at the same target, and which is not
+        itself waiting, occupies it: a vehicle that passes by, or waits at its stand-off
+        point near somebody else's target, does not (two such vehicles, each waiting
+        beside the other's target, would wait for each other forever).
+        """
         if task.predecessor is not None and progress.tasks[task.predecessor].status != "done":
             return True
         if v.hold_since_s is not None:
@@ -570,6 +576,9 @@ class Executor:
         for other in progress.vehicles.values():
             state = self.registry.vehicles.get(other.vehicle_id)
             if other is v or other.phase not in AIRBORNE or state is None or state.position is None:
+                continue
+            theirs = progress.tasks.get(other.current_task or "")
+            if theirs is None or theirs.target_id != task.target_id or theirs.status == "waiting":
                 continue
             if math.dist(state.position, task.position) <= near:
                 return True
