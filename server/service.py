@@ -464,7 +464,9 @@ class MissionService:
             if all(self._heard(k) for k in wanted):
                 break
             await asyncio.sleep(0.1)
-        found = {}
+        found: dict[int, str] = {}
+        if not missions:
+            return found
         for mission_id, ids in missions.items():
             found[mission_id] = "; ".join(self._describe(k) for k in ids)
             self.writer.submit(

@@ -13,7 +13,8 @@ import logging
 import queue
 import threading
 from collections.abc import Callable
-from concurrent.futures import Future
+from concurrent.futures import Future, InvalidStateError
+from contextlib import suppress
 from typing import Any
 
 log = logging.getLogger(__name__)
@@ -63,4 +64,5 @@ class StoreWriter:
                 self.failed += 1
                 log.exception("database write %s failed", getattr(fn, "__name__", fn))
             if done is not None:
-                done.set_result(None)
+                with suppress(InvalidStateError):  # that flush was cancelled meanwhile
+                    done.set_result(None)

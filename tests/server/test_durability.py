@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import os
+import threading
 import time
 from pathlib import Path
 
@@ -51,6 +52,28 @@ def test_the_writer_keeps_order_and_flush_waits_for_it() -> None:
     asyncio.run(main())
     writer.close()
     assert seen == list(range(201)) and writer.failed == 1
+
+
+def test_a_flush_cancelled_while_it_waits_leaves_the_writer_working() -> None:
+    """A flush given up (a start-up task cancelled at shutdown) must not kill the thread:
+    it did, and every later flush (the shutdown's) waited forever."""
+    writer = StoreWriter()
+    gate = threading.Event()
+    seen: list[int] = []
+
+    async def main() -> None:
+        writer.submit(gate.wait, 5.0)  # the thread is busy while the flush waits
+        waiting = asyncio.ensure_future(writer.flush())
+        await asyncio.sleep(0.05)
+        waiting.cancel()
+        await asyncio.sleep(0.05)  # the cancellation reaches the flush's future
+        gate.set()
+        writer.submit(seen.append, 1)
+        await asyncio.wait_for(writer.flush(), 5.0)
+
+    asyncio.run(main())
+    writer.close()
+    assert seen == [1] and writer.failed == 0
 
 
 def test_parsers_are_kept_for_a_bounded_number_of_peers(monkeypatch: pytest.MonkeyPatch) -> None:
