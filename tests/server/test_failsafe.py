@@ -70,20 +70,22 @@ def test_interrupted_mission_found_then_resumed_with_no_task_done_twice(
     """Stopped holding (LOITER) mid-mission, restarted on the same database, resumed."""
     settings.shutdown_action = "hold"
     vehicles = fleet(2)
-    waypoints = [[10.0, 10.0, 5.0], [6.0, 2.0, 5.0], [-60.0, 60.0, 5.0], [8.0, 2.0, 5.0],
+    # Vehicle 1 flies waypoints 1, 3, 5 and vehicle 2 waypoints 2, 4: long legs for both,
+    # so both are on their way (not landing) when the server stops after the first task.
+    waypoints = [[10.0, 10.0, 5.0], [-10.0, 10.0, 5.0], [-60.0, 60.0, 5.0], [60.0, 60.0, 5.0],
                  [-60.0, 70.0, 5.0]]  # fmt: skip
     with TestClient(create_app(settings)) as client:
         _connected(client, 2)
         reply = client.post("/api/v1/missions", params={"method": "sequential"},
                             json=_mission(waypoints=waypoints))  # fmt: skip
         mission_id = reply.json()["id"]
-        wait_until(
-            lambda: (
-                client.get(f"/api/v1/missions/{mission_id}").json()["progress"]["tasks_done"] >= 2
-            ),
-            30,
-            "two tasks done",
-        )
+
+        def one_done_both_flying() -> bool:
+            p = client.get(f"/api/v1/missions/{mission_id}").json()["progress"]
+            phases = {v["phase"] for v in p["vehicles"].values()}
+            return p["tasks_done"] >= 1 and phases == {"flying"}
+
+        wait_until(one_done_both_flying, 30, "a task done, both vehicles flying")
     assert all(v.armed for v in vehicles), "held in the air"
     with TestClient(create_app(settings)) as client:
         assert client.get(f"/api/v1/missions/{mission_id}").json()["status"] == "interrupted"
