@@ -519,7 +519,7 @@ def _source_shape(cfg: TrainConfig) -> TrainConfig:
 
 def _initialised_model(cfg: TrainConfig, venv: VehicleVecEnv,
                        run_dir: Path) -> tuple[VecNormalize, PPO]:
-    """A new run's model from another run's latest checkpoint, with this run's optimiser settings."""
+    """A new run's model from another run's latest checkpoint, under this run's PPO settings."""
     source = Path(cfg.init_from or "") / "checkpoints"
     if not (source / "latest.zip").is_file():
         raise FileNotFoundError(f"{cfg.init_from} has no checkpoint to start from")

@@ -21,8 +21,13 @@ def _executor(positions: dict[int, tuple[float, float, float]]) -> Executor:
     registry = VehicleRegistry()
     for sysid, pos in positions.items():
         registry.vehicles[sysid] = VehicleState(sysid, ("127.0.0.1", 0), position=pos)
-    return Executor(Settings(), registry, None, make_controller("guidance"),  # type: ignore[arg-type]
-                    lambda *_: None)
+    return Executor(
+        Settings(),
+        registry,
+        None,
+        make_controller("guidance"),  # type: ignore[arg-type]
+        lambda *_: None,
+    )
 
 
 def _crossing() -> tuple[Mission, MissionProgress]:

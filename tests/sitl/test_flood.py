@@ -18,8 +18,8 @@ from typing import Any
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from tests.sitl.mavlink_peer import MavlinkPeer
 from sitl.bench import free_base_port
+from tests.sitl.mavlink_peer import MavlinkPeer
 
 pytestmark = pytest.mark.slow
 
@@ -31,7 +31,10 @@ COMMAND_ATTEMPTS = 4  # a flooded socket may drop a ground station's command: it
 
 
 def flood(port: int, stop: Any, seconds: float, rate_hz: int, seed: int) -> None:
-    """Send `rate_hz` datagrams a second to `port` until `stop` is set: commands, garbage, foreign targets."""
+    """Send `rate_hz` datagrams a second to `port` until `stop` is set.
+
+    Commands, garbage and commands for a foreign target, interleaved.
+    """
     import random
 
     rng = random.Random(seed)
@@ -72,7 +75,9 @@ def test_flood_at_one_vehicle(tmp_path: object) -> None:
     addr = ("127.0.0.1", base + 1)
     ctx = multiprocessing.get_context("spawn")
     stop = ctx.Event()
-    flooder = ctx.Process(target=flood, args=(base + 1, stop, FLOOD_MAX_S, FLOOD_HZ, 5), daemon=True)
+    flooder = ctx.Process(
+        target=flood, args=(base + 1, stop, FLOOD_MAX_S, FLOOD_HZ, 5), daemon=True
+    )
     try:
         peer.wait_for("HEARTBEAT", 1, lambda m: m.system_status == M.MAV_STATE_STANDBY,
                       timeout_s=20.0)  # fmt: skip
@@ -98,7 +103,8 @@ def test_flood_at_one_vehicle(tmp_path: object) -> None:
         w1, t1 = boot_ms(peer, 3)
         pace = (t1 - t0) / 1000.0 / (w1 - w0)
         assert pace > 0.5 * calm_pace, (
-            f"fleet ran at {pace:.2f}x under the flood, {calm_pace:.2f}x before it ({SPEEDUP}x asked)"
+            f"fleet ran at {pace:.2f}x under the flood, {calm_pace:.2f}x before it "
+            f"({SPEEDUP}x asked)"
         )
         stop.set()
         flooder.join(10.0)
