@@ -55,7 +55,15 @@ def test_example_mission(controller: str, stack: Stack) -> None:
         assert results["min_separation_m"] > BOX_SIDE_M, results
 
 
+CROSSING_SPEEDUP = 4.0
+"""The crossing flies at 4x, not the stack's 10x: the server steers from telemetry that is
+late by its own scheduling delay times the speed-up, and ORCA's 0.5 m margin over the
+near-miss distance is 0.1 s at 5 m/s. At 10x, with both cores busy elsewhere, a 10 ms
+delay of the server process was a 0.5 m error and one pair came inside 1.5 m."""
+
+
 @pytest.mark.slow
+@pytest.mark.parametrize("stack", [(6, CROSSING_SPEEDUP)], indirect=True)
 @pytest.mark.parametrize("controller", ["orca", "guidance", "ppo"], indirect=True)
 def test_crossing_paths(controller: str, stack: Stack) -> None:
     """Every controller finishes the crossing; ORCA keeps the vehicles apart, guidance does not.
