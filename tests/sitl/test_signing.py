@@ -9,9 +9,9 @@ import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from sitl import signing
+from sitl.bench import free_base_port
 from sitl.cli import build_parser
 from tests.sitl.mavlink_peer import MavlinkPeer
-from tests.sitl.test_cli import free_base_port
 
 M = mavlink2
 PASSPHRASE = "swarmlink test key"
@@ -46,9 +46,13 @@ def test_signed_vehicle() -> None:
             with pytest.raises(TimeoutError):
                 peer.command(addr, 1, M.MAV_CMD_DO_SET_MODE, custom, M.COPTER_MODE_LOITER,
                              timeout_s=1.0)  # fmt: skip
+        # The good peer read nothing while the others waited: its socket may be full of
+        # old telemetry, and a full socket drops what comes next (the ACK below).
+        good.drain()
         hb = good.wait_for("HEARTBEAT", 1)
         assert hb.custom_mode == M.COPTER_MODE_STABILIZE  # neither command took effect
-        assert good.command(addr, 1, M.MAV_CMD_DO_SET_MODE, custom, M.COPTER_MODE_LOITER) == 0
+        assert good.command(addr, 1, M.MAV_CMD_DO_SET_MODE, custom, M.COPTER_MODE_LOITER,
+                            attempts=3) == 0  # fmt: skip
         good.wait_for("HEARTBEAT", 1, lambda m: m.custom_mode == M.COPTER_MODE_LOITER)
         ss = good.wait_for("SYS_STATUS", 1, lambda m: m.errors_comm >= 2, timeout_s=5.0)
         assert ss.errors_comm >= 2  # the two rejected commands, counted as malformed
