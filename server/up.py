@@ -428,7 +428,7 @@ def _wait_for(check: Any, timeout_s: float, what: str, alive: Callable[[], None]
 def _follow(
     client: httpx.Client, mission_id: int, deadline: float, alive: Callable[[], None]
 ) -> dict[str, Any]:
-    view = client.get(f"/missions/{mission_id}").json()
+    view = _mission_view(client, mission_id, alive)
     total = view["progress"]["tasks_total"]
     # On a terminal the bar redraws twice a second; in a log, every 10 s.
     every = 0.5 if sys.stderr.isatty() else 10.0
@@ -436,8 +436,7 @@ def _follow(
         total=total, desc=f"mission {mission_id}", unit="task", file=sys.stderr, mininterval=every
     ) as bar:
         while True:
-            alive()
-            view = client.get(f"/missions/{mission_id}").json()
+            view = _mission_view(client, mission_id, alive)
             p = view["progress"]
             speedup = p["time_s"] / p["wall_s"] if p.get("wall_s") else 0.0
             bar.set_postfix_str(
@@ -451,6 +450,27 @@ def _follow(
             if time.monotonic() > deadline:
                 raise RuntimeError(f"mission {mission_id} still {view['status']} at the time limit")
             time.sleep(0.5)
+
+
+def _mission_view(
+    client: httpx.Client, mission_id: int, alive: Callable[[], None], attempts: int = 10
+) -> dict[str, Any]:
+    """The mission as the server shows it.
+
+    A request cut off (the server killed in the middle of answering) is retried
+    for a few seconds, so that a server that has died is reported as exited
+    (``alive`` raises) rather than as a connection error.
+    """
+    error: httpx.TransportError | None = None
+    for _ in range(attempts):
+        alive()
+        try:
+            return client.get(f"/missions/{mission_id}").json()  # type: ignore[no-any-return]
+        except httpx.TransportError as exc:
+            error = exc
+            time.sleep(0.5)
+    alive()
+    raise RuntimeError(f"the server stopped answering: {error}")
 
 
 def format_results(view: dict[str, Any]) -> str:

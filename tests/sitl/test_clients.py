@@ -193,6 +193,8 @@ def test_mavproxy_flies_it(sitl: Sitl, tmp_path: Path) -> None:
         out = mp.wait_output(f"Received {PARAM_COUNT} parameters", 30.0)
         assert time.monotonic() - t0 < 15.0  # FTP refused at once: no 12 s FTP wait first
         assert "(ftp)" not in out
+        # The peer read nothing during the download: a full socket would drop the echoes.
+        peer.drain()
         mp.send("param set LAND_SPEED 150")
         mp.send("param set RTL_LOIT_TIME 1000")
         for name, value in (("LAND_SPEED", 150.0), ("RTL_LOIT_TIME", 1000.0)):
