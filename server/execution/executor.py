@@ -277,25 +277,28 @@ class Executor:
         self, mission: Mission, progress: MissionProgress, v: VehicleProgress
     ) -> None:
         sysid = v.vehicle_id
+        if not await self._take_control(progress, v):
+            return
         try:
-            await self._arm_failsafe(progress, sysid)
-            await self.commander.set_rate(sysid, 32, self.settings.telemetry_hz)
-            await self.commander.set_mode(sysid, "GUIDED")
             await self.commander.arm(sysid)
             await self.commander.takeoff(sysid, mission.takeoff_alt_m)
         except CommandError as exc:
             self._vehicle_failed(progress, v, str(exc))
             return
-        self._preflights.pop(sysid, None)
-        self._mark(sysid)
-        v.phase = "takeoff"
-        v.takeoff_s = self.registry.vehicles[sysid].time_s
-        self._event(progress, "takeoff", sysid, None, f"to {mission.takeoff_alt_m:.1f} m")
+        self._controlled(progress, v, "takeoff", f"to {mission.takeoff_alt_m:.1f} m")
 
     async def _rejoin(
         self, mission: Mission, progress: MissionProgress, v: VehicleProgress
     ) -> None:
         """A resumed mission's vehicle still in the air: take it back in GUIDED, fly on."""
+        if not await self._take_control(progress, v):
+            return
+        self._controlled(progress, v, "flying", "in the air, GUIDED", kind="rejoined")
+        self._start_task(mission, progress, v)
+
+    async def _take_control(self, progress: MissionProgress, v: VehicleProgress) -> bool:
+        """Failsafe, telemetry rate and GUIDED, which every vehicle needs before it is flown;
+        False (and the vehicle failed) when one of them is refused."""
         sysid = v.vehicle_id
         try:
             await self._arm_failsafe(progress, sysid)
@@ -303,13 +306,20 @@ class Executor:
             await self.commander.set_mode(sysid, "GUIDED")
         except CommandError as exc:
             self._vehicle_failed(progress, v, str(exc))
-            return
+            return False
+        return True
+
+    def _controlled(
+        self, progress: MissionProgress, v: VehicleProgress, phase: str, detail: str,
+        kind: str | None = None,
+    ) -> None:  # fmt: skip
+        """The vehicle is the server's to fly from now on: record it in ``phase``."""
+        sysid = v.vehicle_id
         self._preflights.pop(sysid, None)
         self._mark(sysid)
-        v.phase = "flying"
+        v.phase = phase
         v.takeoff_s = self.registry.vehicles[sysid].time_s
-        self._event(progress, "rejoined", sysid, None, "in the air, GUIDED")
-        self._start_task(mission, progress, v)
+        self._event(progress, kind or phase, sysid, None, detail)
 
     async def _arm_failsafe(self, progress: MissionProgress, sysid: int) -> None:
         """Set the vehicle's ground-station failsafe, keeping its own values to restore."""
