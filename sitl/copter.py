@@ -19,7 +19,7 @@ from sitl.autopilot import Target, Vec3
 from sitl.battery import Battery
 from sitl.modes import ARMABLE_MODES, LandedState, Mode, Result, Severity
 from sitl.params import ParamTable
-from sitl.physics import RigidState
+from sitl.physics import Contact, RigidState
 
 if TYPE_CHECKING:
     from sitl.auto import AutoMission
@@ -40,6 +40,10 @@ TAKEOFF_MODES = frozenset({Mode.GUIDED, Mode.LOITER, Mode.POSHOLD, Mode.ALT_HOLD
 CRASH_TILT_RAD = math.radians(60.0)
 CRASH_S = 2.0
 """Tilted past CRASH_TILT_RAD for CRASH_S while armed and airborne: a crash (ArduCopter's check)."""
+CRASH_TOUCHDOWN_MPS = 3.0
+"""Touching the ground faster than this while armed is a crash [m/s]: above any descent the
+autopilot flies (LAND_SPEED, WPNAV_SPEED_DN up to the airframe's limit), reached by a fall
+from half a metre."""
 
 
 class Copter:
@@ -405,6 +409,16 @@ class Copter:
         if self.armed and self.mode in (Mode.LAND, Mode.RTL, Mode.AUTO):
             self._disarm("Disarming motors (landed)")
 
+    def contact(self, contact: Contact) -> None:
+        """A contact PyBullet found: any with another vehicle, or the ground touched faster
+        than CRASH_TOUCHDOWN_MPS, is a crash of an armed vehicle."""
+        if not self.armed:
+            return
+        if contact.other is not None:
+            self._crash(f"collision at {contact.speed_mps:.1f} m/s")
+        elif contact.speed_mps > CRASH_TOUCHDOWN_MPS:
+            self._crash(f"hit the ground at {contact.speed_mps:.1f} m/s")
+
     def _check_crash(self, s: RigidState, now: float) -> None:
         tilt = math.acos(max(-1.0, min(1.0, s.rot[8])))
         if not self.armed or self.landed is LandedState.ON_GROUND or tilt < CRASH_TILT_RAD:
@@ -413,10 +427,14 @@ class Copter:
         if self._tilted_since is None:
             self._tilted_since = now
         if now - self._tilted_since >= CRASH_S:
-            self._tilted_since = None
-            self.crashed = True
-            self.crashes += 1
-            self.landed = LandedState.ON_GROUND
-            self.texts.append((Severity.EMERGENCY, "Crash: Disarming"))
-            logger.warning("crash detected (tilt %.0f deg): disarming", math.degrees(tilt))
-            self._disarm("Disarming motors")
+            self._crash(f"tilt {math.degrees(tilt):.0f} deg")
+
+    def _crash(self, why: str) -> None:
+        """Disarm, count and announce a crash (ArduCopter's "Crash: Disarming")."""
+        self._tilted_since = None
+        self.crashed = True
+        self.crashes += 1
+        self.landed = LandedState.ON_GROUND
+        self.texts.append((Severity.EMERGENCY, "Crash: Disarming"))
+        logger.warning("crash detected (%s): disarming", why)
+        self._disarm(f"Disarming motors (crash: {why})")

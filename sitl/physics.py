@@ -8,6 +8,15 @@ rotor drag torques km * w_i^2 about body z with the rotors' spin directions,
 and the aerodynamic effects of the chosen `PhysicsVariant`, then calls
 ``stepSimulation`` once for the whole fleet. The loop uses scalar arithmetic
 only: tiny numpy arrays per call would cost more than the physics.
+
+After each step the contacts PyBullet's step has already found are read
+back: with one ``getContactPoints`` call for the whole world while no vehicle
+stands on the ground (an empty answer while all fly), else one call per
+vehicle that does not stand still on the ground, so a landed fleet's resting
+contacts cost nothing. A vehicle's contact with another vehicle, or with the
+ground or any other body at a closing speed of at least
+`World.impact_floor_mps`, is kept (the hardest one per vehicle) until
+`World.take_contact` reads it.
 """
 
 from __future__ import annotations
@@ -15,6 +24,7 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 from enum import Enum
 
 import pybullet as p
@@ -24,6 +34,8 @@ from sitl.vehicle_models import GRAVITY_MPS2, VehicleModel
 
 logger = logging.getLogger(__name__)
 
+RESTING_Z_M = 0.05
+"""A vehicle whose ground reference point is lower than this [m] stands on the flat ground."""
 SPIN_CCW = (1.0, 1.0, -1.0, -1.0)
 """Spin direction of rotors 0..3 seen from above (+1 counter-clockwise)."""
 
@@ -37,6 +49,16 @@ class PhysicsVariant(Enum):
     """Plus airframe drag (the default)."""
     PYB_GND_DRAG = "pyb_gnd_drag"
     """Plus airframe drag and ground effect."""
+
+
+@dataclass(frozen=True, slots=True)
+class Contact:
+    """A vehicle touched something during a physics step."""
+
+    other: int | None
+    """Index of the vehicle it touched; None: the ground or another body that is no vehicle."""
+    speed_mps: float
+    """Closing speed along the contact normal just before the step [m/s]."""
 
 
 def rotor_positions(arm_m: float) -> tuple[tuple[float, float], ...]:
@@ -115,7 +137,8 @@ def _quat_to_rot(qx: float, qy: float, qz: float, qw: float) -> list[float]:
 
 
 class _Body:
-    __slots__ = ("uid", "model", "rpm", "rpm_cmd", "state", "rotors", "km_over_kf", "com_h")
+    __slots__ = ("uid", "model", "rpm", "rpm_cmd", "state", "rotors", "km_over_kf", "com_h",
+                 "resting")  # fmt: skip
 
     def __init__(self, uid: int, model: VehicleModel) -> None:
         self.uid = uid
@@ -126,6 +149,8 @@ class _Body:
         self.rotors = rotor_positions(model.arm_m)
         self.km_over_kf = model.km / model.kf
         self.com_h = model.com_height_m
+        self.resting = False
+        """Standing on the ground, not descending: its contacts are not read."""
 
 
 class World:
@@ -149,6 +174,15 @@ class World:
         self.client: int = p.connect(p.GUI if gui else p.DIRECT)
         self._gui = gui
         self._bodies: list[_Body] = []
+        self._index_of: dict[int, int] = {}
+        """PyBullet body id -> vehicle index."""
+        self.contacts: dict[int, Contact] = {}
+        """Hardest contact per vehicle index since `take_contact` last read it."""
+        self.impact_floor_mps = 0.25
+        """Contacts with bodies other than vehicles count from this closing speed [m/s]:
+        standing on the ground and taking off are no contacts worth a report."""
+        self._resting = 0
+        """Vehicles standing on the ground after the last step."""
         self._snapshots: dict[int, list[tuple[list[float], list[float]]]] = {}
         self.wind_enu: tuple[float, float, float] = (0.0, 0.0, 0.0)
         """Steady wind [m/s; ENU]: drag acts on the velocity relative to the air."""
@@ -194,6 +228,7 @@ class World:
             linearDamping=0.0, angularDamping=0.0, physicsClientId=cid,
         )  # fmt: skip
         body = _Body(uid, model)
+        self._index_of[uid] = len(self._bodies)
         self._bodies.append(body)
         self._read_state(body)
         return len(self._bodies) - 1
@@ -216,6 +251,7 @@ class World:
         p.resetBaseVelocity(body.uid, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], physicsClientId=cid)
         body.rpm = [motor_rpm] * 4
         body.rpm_cmd = [motor_rpm] * 4
+        self.contacts.pop(index, None)
         self._read_state(body)
 
     def snapshot(self) -> int:
@@ -228,6 +264,7 @@ class World:
         """Put the world back as `snapshot` saved it, and forget the snapshot."""
         p.restoreState(stateId=snapshot_id, physicsClientId=self.client)
         p.removeState(snapshot_id, physicsClientId=self.client)
+        self.contacts.clear()
         for body, (rpm, cmd) in zip(self._bodies, self._snapshots.pop(snapshot_id), strict=True):
             body.rpm, body.rpm_cmd = rpm, cmd
             self._read_state(body)
@@ -262,8 +299,52 @@ class World:
         for body in self._bodies:
             self._apply_loads(body, dt, drag, gnd, cid)
         p.stepSimulation(physicsClientId=cid)
+        if self._resting == 0:
+            found = p.getContactPoints(physicsClientId=cid)
+        else:
+            found = [c for b in self._bodies if not b.resting
+                     for c in p.getContactPoints(bodyA=b.uid, physicsClientId=cid)]  # fmt: skip
+        if found:
+            self._note_contacts(found)  # before the states move on: closing speeds need them
+        resting = 0
         for body in self._bodies:
-            self._read_state(body)
+            resting += self._read_state(body)
+        self._resting = resting
+
+    def take_contact(self, index: int) -> Contact | None:
+        """The hardest contact of vehicle `index` since the last call, or None."""
+        if not self.contacts:
+            return None
+        return self.contacts.pop(index, None)
+
+    def _note_contacts(self, found: Sequence[tuple]) -> None:
+        """Keep the hardest contact per vehicle (contact tuples as getContactPoints gives them)."""
+        index_of, bodies, floor = self._index_of, self._bodies, self.impact_floor_mps
+        for point in found:
+            a, b, normal = point[1], point[2], point[7]  # the normal on B points towards A
+            i, j = index_of.get(a), index_of.get(b)
+            if i is None and j is None:
+                continue
+            va = bodies[i].state.velocity if i is not None else self._velocity(a)
+            vb = bodies[j].state.velocity if j is not None else self._velocity(b)
+            closing = -((va[0] - vb[0]) * normal[0] + (va[1] - vb[1]) * normal[1]
+                        + (va[2] - vb[2]) * normal[2])  # fmt: skip
+            if i is not None and j is not None:
+                self._keep(i, Contact(j, closing))
+                self._keep(j, Contact(i, closing))
+            elif closing >= floor:
+                self._keep(i if i is not None else j, Contact(None, closing))  # type: ignore[arg-type]
+
+    def _keep(self, index: int, contact: Contact) -> None:
+        last = self.contacts.get(index)
+        if last is None or contact.speed_mps > last.speed_mps:
+            self.contacts[index] = contact
+
+    def _velocity(self, uid: int) -> tuple[float, float, float]:
+        if uid == self.ground:
+            return (0.0, 0.0, 0.0)
+        lin, _ang = p.getBaseVelocity(uid, physicsClientId=self.client)
+        return (lin[0], lin[1], lin[2])
 
     def _apply_loads(self, body: _Body, dt: float, drag: bool, gnd: bool, cid: int) -> None:
         m = body.model
@@ -298,7 +379,8 @@ class World:
         ]
         p.applyExternalTorque(body.uid, -1, torque, p.WORLD_FRAME, physicsClientId=cid)
 
-    def _read_state(self, body: _Body) -> None:
+    def _read_state(self, body: _Body) -> bool:
+        """Refresh `body.state`; True if the body stands on the ground."""
         cid = self.client
         pos, orn = p.getBasePositionAndOrientation(body.uid, physicsClientId=cid)
         lin, ang = p.getBaseVelocity(body.uid, physicsClientId=cid)
@@ -312,6 +394,8 @@ class World:
         s.p = r[0] * wx + r[3] * wy + r[6] * wz
         s.q = r[1] * wx + r[4] * wy + r[7] * wz
         s.r = r[2] * wx + r[5] * wy + r[8] * wz
+        body.resting = resting = s.z < RESTING_Z_M and s.vz > -self.impact_floor_mps
+        return resting
 
     def close(self) -> None:
         """Disconnect the PyBullet client (idempotent)."""
