@@ -220,7 +220,8 @@ class AutoMission:
         if self._phase == "hold" and now - self._since >= max(item.param1, 0.0):
             self._advance(copter)
             return self.target(copter, s, now) or Target(position=dest)
-        return Target(position=dest, max_speed_xy=copter.wp_speed())
+        return Target(position=dest, max_speed_xy=copter.wp_speed(),
+                      max_accel_xy=copter.wp_accel())
 
     def _do(self, copter: Copter, item: MissionItem) -> None:
         if item.command == M.MAV_CMD_DO_CHANGE_SPEED and item.param2 > 0:

@@ -21,6 +21,10 @@ from sitl.physics import RigidState
 from sitl.vehicle_models import GRAVITY_MPS2, VehicleModel
 
 Vec3 = tuple[float, float, float]
+SLEW_TAPER_S = 0.25
+"""Time constant [s] of the end of an acceleration-limited velocity change: a change ramps at
+the limit until within limit * SLEW_TAPER_S of its end, then closes exponentially, so the
+vehicle's attitude lag does not overshoot the new velocity (a jerk limit's work)."""
 
 
 @dataclass(frozen=True)
@@ -42,6 +46,9 @@ class Target:
     """Heading rate [rad/s; counter-clockwise], used when `yaw` is None."""
     max_speed_xy: float | None = None
     """Horizontal speed cap below the model's own [m/s]; None: the model's."""
+    max_accel_xy: float | None = None
+    """Horizontal acceleration limit [m/s^2] (WPNAV_ACCEL): the velocity command changes by at
+    most this much per second, and approaches brake at it; None: the model's braking only."""
 
 
 def _clamp(x: float, bound: float) -> float:
@@ -72,6 +79,7 @@ class Autopilot:
         self._a_max_xy = GRAVITY_MPS2 * math.tan(model.limits.max_tilt_rad)
         self._tan_tilt = math.tan(model.limits.max_tilt_rad)
         self._ff_gain = min(1.0, dt / 0.05)
+        self._taper = min(1.0, dt / SLEW_TAPER_S)
         self.reset()
 
     def reset(self, yaw: float | None = None) -> None:
@@ -101,11 +109,13 @@ class Autopilot:
     def _velocity_command(self, s: RigidState, t: Target) -> Vec3:
         lim, g = self.model.limits, self.model.gains
         vx = vy = vz = 0.0
+        accel = t.max_accel_xy
         if t.position is not None:
             ex, ey, ez = t.position[0] - s.x, t.position[1] - s.y, t.position[2] - s.z
             dist = math.hypot(ex, ey)
             if dist > 1e-9:
-                speed = sqrt_controller(dist, g.pos_p_xy, lim.decel_xy_mps2)
+                decel = lim.decel_xy_mps2 if accel is None else min(lim.decel_xy_mps2, accel)
+                speed = sqrt_controller(dist, g.pos_p_xy, decel)
                 vx, vy = speed * ex / dist, speed * ey / dist
             vz = sqrt_controller(ez, g.pos_p_z, 0.5 * lim.max_accel_z_mps2)
         if t.velocity is not None:
@@ -117,8 +127,24 @@ class Autopilot:
         if speed_xy > cap:
             k = cap / speed_xy
             vx, vy = vx * k, vy * k
+        if accel is not None:
+            vx, vy = self._slew_xy(s, vx, vy, accel * self.dt)
         vz = min(max(vz, -lim.max_descent_mps), lim.max_climb_mps)
         return (vx, vy, vz)
+
+    def _slew_xy(self, s: RigidState, vx: float, vy: float, step: float) -> tuple[float, float]:
+        """Move the horizontal velocity command toward (vx, vy) by at most `step` [m/s] from
+        the last one (the vehicle's own velocity on the first step after a reset), the last
+        part of a change exponentially (SLEW_TAPER_S)."""
+        px, py = (s.vx, s.vy) if self._v_prev is None else (self._v_prev[0], self._v_prev[1])
+        dx, dy = vx - px, vy - py
+        d = math.hypot(dx, dy)
+        if d == 0.0:
+            return (vx, vy)
+        k = min(step / d, self._taper)
+        if k >= 1.0:
+            return (vx, vy)
+        return (px + dx * k, py + dy * k)
 
     def _acceleration_command(self, s: RigidState, vx: float, vy: float, vz: float) -> Vec3:
         m, g, lim, dt = self.model, self.model.gains, self.model.limits, self.dt

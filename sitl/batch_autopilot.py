@@ -23,7 +23,7 @@ from itertools import chain
 
 import numpy as np
 
-from sitl.autopilot import Target
+from sitl.autopilot import SLEW_TAPER_S, Target
 from sitl.mixer import Mixer
 from sitl.physics import RigidState
 from sitl.vehicle_models import GRAVITY_MPS2, VehicleModel
@@ -65,6 +65,8 @@ class TargetArrays:
     """(N,) True where a heading rate is set."""
     max_speed_xy: np.ndarray
     """(N,) horizontal speed caps [m/s]; inf: the model's own."""
+    max_accel_xy: np.ndarray
+    """(N,) horizontal acceleration limits [m/s^2]; inf: none."""
 
     @classmethod
     def from_targets(cls, targets: Sequence[Target]) -> TargetArrays:
@@ -79,11 +81,12 @@ class TargetArrays:
                 0.0 if t.yaw_rate is None else t.yaw_rate,
                 0.0 if t.yaw_rate is None else 1.0,
                 inf if t.max_speed_xy is None else t.max_speed_xy,
+                inf if t.max_accel_xy is None else t.max_accel_xy,
             )
             for t in targets
         ]
-        a = np.array(rows, dtype=float).reshape(len(targets), 11).T.copy()
-        return cls(a[0:3], a[6], a[3:6], a[7], a[8], a[9] > 0.0, a[10])
+        a = np.array(rows, dtype=float).reshape(len(targets), 12).T.copy()
+        return cls(a[0:3], a[6], a[3:6], a[7], a[8], a[9] > 0.0, a[10], a[11])
 
 
 def _sqrt_controller(
@@ -143,6 +146,13 @@ class BatchAutopilot:
         self._v_prev = np.zeros((3, n))
         self._has_prev = np.zeros(n, dtype=bool)
         self._a_ff = np.zeros((3, n))
+        self._limits_of: TargetArrays | None = None
+        """The targets `_pos_accel_n` and friends were derived from (repacked on change)."""
+        self._pos_accel_n = self._pos_linear_n = np.zeros((2, n))
+        self._slewed = False
+        self._slew_step = np.zeros(n)
+        self._slew_limited = np.zeros(n, dtype=bool)
+        self._taper = min(1.0, dt / SLEW_TAPER_S)
 
     def reset(self, index: int | np.ndarray | slice, yaw: float | None = None) -> None:
         """Clear the integrators of vehicles `index`; hold `yaw` [rad] (None: current)."""
@@ -162,13 +172,28 @@ class BatchAutopilot:
         self.yaw_sp = sp = np.where(np.isnan(t.yaw), sp, t.yaw)
         return self._attitude_and_rates(s, acc, sp, yaw_now, t.yaw_rate)
 
+    def _limits(self, t: TargetArrays) -> None:
+        """Per-vehicle braking and slew limits from the targets' WPNAV_ACCEL, once per packing
+        (a fleet hands the same arrays over until a target changes)."""
+        if t is self._limits_of:
+            return
+        self._limits_of = t
+        accel = np.repeat(self._pos_accel, t.max_accel_xy.shape[0], axis=1)
+        accel[0] = np.minimum(accel[0], t.max_accel_xy)
+        self._pos_accel_n = accel
+        self._pos_linear_n = accel / (self._pos_kp * self._pos_kp)
+        self._slew_step = t.max_accel_xy * self.dt
+        self._slew_limited = np.isfinite(self._slew_step)
+        self._slewed = bool(self._slew_limited.any())
+
     def _velocity_command(self, s: np.ndarray, t: TargetArrays) -> np.ndarray:
         lim = self.model.limits
+        self._limits(t)
         e = t.position - s[0:3]
         err = np.empty((2, e.shape[1]))
         err[0] = dist = np.hypot(e[0], e[1])
         err[1] = e[2]
-        speed = _sqrt_controller(err, self._pos_kp, self._pos_accel, self._pos_linear)
+        speed = _sqrt_controller(err, self._pos_kp, self._pos_accel_n, self._pos_linear_n)
         speed *= t.has_position
         v = np.empty_like(e)
         v[0:2] = speed[0] * e[0:2] / np.maximum(dist, _TINY)
@@ -177,8 +202,17 @@ class BatchAutopilot:
         v += t.velocity
         cap = np.minimum(lim.max_speed_xy_mps, t.max_speed_xy)
         v[0:2] *= np.minimum(cap / np.maximum(np.hypot(v[0], v[1]), _TINY), 1.0)
+        if self._slewed:
+            self._slew_xy(s, v)
         v[2] = np.minimum(np.maximum(v[2], -lim.max_descent_mps), lim.max_climb_mps)
         return v
+
+    def _slew_xy(self, s: np.ndarray, v: np.ndarray) -> None:
+        """`Autopilot._slew_xy` in place on the (3, N) velocity commands."""
+        prev = np.where(self._has_prev, self._v_prev[0:2], s[3:5])
+        d = v[0:2] - prev
+        k = np.minimum(self._slew_step / np.maximum(np.hypot(d[0], d[1]), _TINY), self._taper)
+        v[0:2] = np.where(self._slew_limited & (k < 1.0), prev + d * k, v[0:2])
 
     def _acceleration_command(self, s: np.ndarray, v: np.ndarray) -> np.ndarray:
         m, g, lim = self.model, self.model.gains, self.model.limits

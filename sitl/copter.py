@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import logging
 import math
+from dataclasses import replace
 from typing import TYPE_CHECKING
 
 from sitl.autopilot import Target, Vec3
@@ -213,7 +214,7 @@ class Copter:
         self._guided = Target(
             position=target.position, velocity=target.velocity,
             yaw=yaw if yaw is not None else self.yaw_target, yaw_rate=target.yaw_rate,
-            max_speed_xy=self.wp_speed(),
+            max_speed_xy=self.wp_speed(), max_accel_xy=self.wp_accel(),
         )  # fmt: skip
         self._guided_at = self._now
         return True
@@ -234,12 +235,16 @@ class Copter:
         base = self.params["WPNAV_SPEED"] / 100.0
         return base if self.speed_xy is None else self.speed_xy
 
+    def wp_accel(self) -> float:
+        """Horizontal acceleration of GUIDED, AUTO and RTL flight [m/s^2]: WPNAV_ACCEL."""
+        return self.params["WPNAV_ACCEL"] / 100.0
+
     def set_yaw(self, yaw_enu: float) -> None:
         """Hold heading `yaw_enu` [rad; ENU] in GUIDED and AUTO (CONDITION_YAW)."""
         self.yaw_target = yaw_enu
         if self._guided is not None:
             g = self._guided
-            self._guided = Target(g.position, g.velocity, yaw_enu, None, g.max_speed_xy)
+            self._guided = replace(g, yaw=yaw_enu, yaw_rate=None)
 
     # --- the control step ----------------------------------------------------------
 
@@ -263,7 +268,7 @@ class Copter:
         if target.yaw is None and target.yaw_rate is None and self.yaw_target is not None:
             if self.mode in (Mode.GUIDED, Mode.AUTO):
                 target = Target(target.position, target.velocity, self.yaw_target, None,
-                                target.max_speed_xy)  # fmt: skip
+                                target.max_speed_xy, target.max_accel_xy)  # fmt: skip
         return target
 
     def _mode_target(self, s: RigidState, now: float) -> Target | None:
@@ -322,7 +327,8 @@ class Copter:
         if self._rtl_phase == "return":
             if math.hypot(hx - s.x, hy - s.y) < 0.5 and math.hypot(s.vx, s.vy) < 0.5:
                 self._rtl_phase, self._rtl_loiter_since = "loiter", now
-            return Target(position=(hx, hy, alt), max_speed_xy=speed)
+            return Target(position=(hx, hy, alt), max_speed_xy=speed,
+                          max_accel_xy=self.wp_accel())
         if self._rtl_phase == "loiter":
             assert self._rtl_loiter_since is not None
             if now - self._rtl_loiter_since >= self.params["RTL_LOIT_TIME"] / 1000.0:

@@ -26,9 +26,9 @@ def random_state(rng: random.Random) -> RigidState:
     return s
 
 
-def random_target(rng: random.Random) -> Target:
-    def maybe(make):  # about a third of the fields absent, as the state machine sends them
-        return None if rng.random() < 0.35 else make()
+def random_target(rng: random.Random, accel_rng: random.Random) -> Target:
+    def maybe(make, r=rng):  # about a third of the fields absent, as the state machine sends them
+        return None if r.random() < 0.35 else make()
 
     return Target(
         position=maybe(lambda: tuple(rng.uniform(-60, 60) for _ in range(3))),
@@ -36,12 +36,13 @@ def random_target(rng: random.Random) -> Target:
         yaw=maybe(lambda: rng.uniform(-4, 4)),
         yaw_rate=maybe(lambda: rng.uniform(-1, 1)),
         max_speed_xy=maybe(lambda: rng.uniform(0.5, 20)),
+        max_accel_xy=maybe(lambda: accel_rng.uniform(0.3, 6), accel_rng),
     )
 
 
 @pytest.mark.parametrize("model", sorted(MODELS))
 def test_batch_equals_per_vehicle_on_random_states(model: str) -> None:
-    rng = random.Random(8)
+    rng, accel_rng = random.Random(8), random.Random(9)  # limits drawn apart from the rest
     n, dt = 40, 1.0 / 120.0
     scalar = [Autopilot(MODELS[model], dt) for _ in range(n)]
     batch = BatchAutopilot(MODELS[model], n, dt)
@@ -50,7 +51,7 @@ def test_batch_equals_per_vehicle_on_random_states(model: str) -> None:
             scalar[3].reset(0.5)
             batch.reset(3, 0.5)
         states = [random_state(rng) for _ in range(n)]
-        targets = [random_target(rng) for _ in range(n)]
+        targets = [random_target(rng, accel_rng) for _ in range(n)]
         rows = [ap.update(s, t) for ap, s, t in zip(scalar, states, targets, strict=True)]
         expected = np.array(rows).T
         got = batch.update(state_matrix(states), TargetArrays.from_targets(targets))
