@@ -21,6 +21,7 @@ from sitl.battery import Battery
 from sitl.modes import ARMABLE_MODES, LandedState, Mode, Result, Severity
 from sitl.params import ParamTable
 from sitl.physics import Contact, RigidState
+from sitl.rally import rtl_destination
 
 if TYPE_CHECKING:
     from sitl.auto import AutoMission
@@ -79,6 +80,10 @@ class Copter:
         """The AUTO mission runner (set by the vehicle)."""
         self.failsafe: Failsafes | None = None
         """The failsafe monitor (set by the vehicle)."""
+        self.rally_points: list[Vec3] = []
+        """Uploaded rally points (east, north, height above home) [m], for RTL."""
+        self._rtl_dest: Vec3 | None = None
+        """Where the present RTL returns [m; ENU]; None: chosen when it starts."""
         self._hold: Vec3 = home_enu
         self._guided: Target | None = None
         self._guided_at = 0.0
@@ -314,11 +319,21 @@ class Copter:
         """Start an RTL from here (RTL mode, or an RTL item in AUTO)."""
         self._hold = self.state.position
         self._rtl_phase = "climb"
+        self._rtl_dest = None
+
+    def rtl_destination(self) -> Vec3:
+        """Where an RTL from here returns: the nearest rally point or home [m; ENU]."""
+        p = self.params
+        return rtl_destination(self.state.position, self.home_enu, self.rally_points,
+                               p["RALLY_LIMIT_KM"], p["RALLY_INCL_HOME"] >= 0.5)  # fmt: skip
 
     def rtl_target(self, s: RigidState, now: float) -> Target:
-        """RTL: climb to RTL_ALT, return, loiter RTL_LOIT_TIME above home, land."""
-        hx, hy, hz = self.home_enu
-        alt = hz + max(self.params["RTL_ALT"] / 100.0, self._hold[2] - hz)
+        """RTL: climb to RTL_ALT, return home or to a rally point, loiter RTL_LOIT_TIME, land."""
+        if self._rtl_dest is None:
+            self._rtl_dest = self.rtl_destination()
+        hx, hy, dz = self._rtl_dest
+        hz = self.home_enu[2]
+        alt = hz + max(self.params["RTL_ALT"] / 100.0, self._hold[2] - hz, dz - hz)
         speed = self.wp_speed()
         if self._rtl_phase == "climb":
             if s.z >= alt - 0.5:
@@ -360,6 +375,7 @@ class Copter:
         self.speed_xy = None
         self.yaw_target = None
         self._rtl_phase = "climb"
+        self._rtl_dest = None
         if self.landed in (LandedState.TAKEOFF, LandedState.LANDING):
             self.landed = LandedState.IN_AIR if self.flying else LandedState.ON_GROUND
         if new is Mode.AUTO and self.auto is not None:

@@ -23,6 +23,7 @@ from sitl.mavlink_endpoint import Address, MavlinkEndpoint, Message
 from sitl.mission import MissionItem, MissionStore
 from sitl.mission_protocol import MissionProtocol
 from sitl.params import Param, ParamTable
+from sitl.rally import rally_points
 from sitl.statustext import StatusText
 from sitl.telemetry import Telemetry
 from sitl.vehicle import SimVehicle
@@ -243,10 +244,15 @@ class VehicleLink:
 
     def _mission_changed(self, mission_type: int) -> None:
         logger.debug("sysid %d: mission list %d changed", self.vehicle.sysid, mission_type)
-        fs = self.vehicle.copter.failsafe
+        copter = self.vehicle.copter
+        fs = copter.failsafe
         if fs is not None and mission_type in (M.MAV_MISSION_TYPE_FENCE, M.MAV_MISSION_TYPE_ALL):
             fence = self.missions.items(M.MAV_MISSION_TYPE_FENCE)
             fs.fence_shapes = geofence.shapes(fence, self.home)
+        if mission_type in (M.MAV_MISSION_TYPE_RALLY, M.MAV_MISSION_TYPE_ALL):
+            copter.rally_points = rally_points(self.missions.items(M.MAV_MISSION_TYPE_RALLY),
+                                               self.home)  # fmt: skip
+            self.params.set("RALLY_TOTAL", len(copter.rally_points), persist=False)
 
     def _guided_item(self, msg: Message) -> int:
         """current = 2: fly there in GUIDED; current = 3: change altitude only (ArduPilot)."""
