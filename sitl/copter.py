@@ -22,6 +22,7 @@ from sitl.modes import ARMABLE_MODES, LandedState, Mode, Result, Severity
 from sitl.params import ParamTable
 from sitl.physics import Contact, RigidState
 from sitl.rally import rtl_destination
+from sitl.smartrtl import SmartPath
 
 if TYPE_CHECKING:
     from sitl.auto import AutoMission
@@ -39,6 +40,8 @@ BOOT_S = 1.0
 """Sim time the vehicle spends initialising; arming is refused until then [s]."""
 TAKEOFF_MODES = frozenset({Mode.GUIDED, Mode.LOITER, Mode.POSHOLD, Mode.ALT_HOLD})
 """Modes with a MAVLink take-off (ArduCopter's `has_user_takeoff`)."""
+LANDING_MODES = frozenset({Mode.LAND, Mode.RTL, Mode.SMART_RTL, Mode.AUTO})
+"""Modes whose landing detector disarms at touch-down."""
 CRASH_TILT_RAD = math.radians(60.0)
 CRASH_S = 2.0
 """Tilted past CRASH_TILT_RAD for CRASH_S while armed and airborne: a crash (ArduCopter's check)."""
@@ -84,6 +87,10 @@ class Copter:
         """Uploaded rally points (east, north, height above home) [m], for RTL."""
         self._rtl_dest: Vec3 | None = None
         """Where the present RTL returns [m; ENU]; None: chosen when it starts."""
+        self.smart_path = SmartPath()
+        """The way back SmartRTL retraces, recorded from arming."""
+        self._srtl_dest: Vec3 | None = None
+        self._srtl_phase = "follow"
         self._hold: Vec3 = home_enu
         self._guided: Target | None = None
         self._guided_at = 0.0
@@ -158,6 +165,9 @@ class Copter:
         self.armed, self.crashed = True, False
         self._ground_since = self._now
         self.home_enu = self.state.position
+        p = self.params
+        self.smart_path.start(self.home_enu, p["SRTL_ACCURACY"], round(p["SRTL_POINTS"]),
+                              self._now)  # fmt: skip
         self.say(Severity.INFO, "Arming motors")
         return Result.ACCEPTED
 
@@ -180,6 +190,8 @@ class Copter:
             return Result.ACCEPTED
         if new is Mode.AUTO and not self._auto_can_start():
             return Result.FAILED
+        if new is Mode.SMART_RTL and not (self.armed and self.flying and self.smart_path.active):
+            return self._refuse("Mode change to SMART_RTL failed: no SmartRTL path")
         self._enter(new)
         logger.info("mode %s%s", new.name, f" ({reason})" if reason else "")
         return Result.ACCEPTED
@@ -262,6 +274,12 @@ class Copter:
             self.failsafe.update(self, now)
         if not self.armed:
             return None
+        path = self.smart_path
+        if path.active and now >= path.next_save_s and self.mode is not Mode.SMART_RTL:
+            if self.flying:
+                failed = path.sample(s.position, now)
+                if failed is not None:
+                    self.say(Severity.WARNING, failed)
         if self.landed is LandedState.ON_GROUND:
             self._auto_disarm(now)
             if self.mode is Mode.AUTO and self.auto is not None and self.armed:
@@ -289,6 +307,8 @@ class Copter:
             return self.land_target(s, self._hold)
         if self.mode is Mode.RTL:
             return self.rtl_target(s, now)
+        if self.mode is Mode.SMART_RTL:
+            return self._smart_rtl_target(s)
         if self.mode is Mode.GUIDED:
             return self._guided_target(s, now)
         if self.mode is Mode.AUTO and self.auto is not None:
@@ -351,6 +371,29 @@ class Copter:
             return Target(position=(hx, hy, alt))
         return self.land_target(s, (hx, hy, hz))
 
+    def _smart_rtl_target(self, s: RigidState) -> Target:
+        """SmartRTL: fly the recorded path back, latest point first; 2 m over home, land."""
+        if self._srtl_phase == "land":
+            assert self._srtl_dest is not None
+            return self.land_target(s, self._srtl_dest)
+        dest = self._srtl_dest
+        if self._srtl_phase == "follow" and (
+            dest is None or math.dist(s.position, dest) <= self.params["WPNAV_RADIUS"] / 100.0
+        ):
+            path = self.smart_path
+            dest = path.pop()
+            if dest is None or not path.points:  # that was home: on to 2 m above it
+                hx, hy, hz = self.home_enu if dest is None else dest
+                dest, self._srtl_phase = (hx, hy, hz + 2.0), "preland"
+            self._srtl_dest = dest
+        assert dest is not None
+        if self._srtl_phase == "preland" and (
+            math.hypot(dest[0] - s.x, dest[1] - s.y) < 0.5 and abs(dest[2] - s.z) < 0.5
+            and math.hypot(s.vx, s.vy) < 0.5
+        ):  # fmt: skip
+            self._srtl_phase = "land"
+        return Target(position=dest, max_speed_xy=self.wp_speed(), max_accel_xy=self.wp_accel())
+
     def land_target(self, s: RigidState, point: Vec3) -> Target:
         """Descend over `point` at LAND_SPEED (WPNAV_SPEED_DN above LAND_ALT_LOW)."""
         self.landed = LandedState.LANDING
@@ -369,6 +412,10 @@ class Copter:
     # --- internals ---------------------------------------------------------------
 
     def _enter(self, new: Mode) -> None:
+        left = self._srtl_dest
+        if self.mode is Mode.SMART_RTL and self._srtl_phase == "follow" and left is not None:
+            self.smart_path.points.append(left)  # not reached yet: back on the path
+        self._srtl_dest, self._srtl_phase = None, "follow"
         self.mode = new
         self._hold = self.stopping_point(self.state) if self.flying else self.state.position
         self._guided = None
@@ -401,7 +448,7 @@ class Copter:
         self.say(Severity.INFO, text)
 
     def _auto_disarm(self, now: float) -> None:
-        if self.mode in (Mode.LAND, Mode.RTL):  # their landing detector disarms at once
+        if self.mode in LANDING_MODES and self.mode is not Mode.AUTO:  # they disarm at once
             self._disarm("Disarming motors (landed)")
             return
         delay = self.params["DISARM_DELAY"]
@@ -428,7 +475,7 @@ class Copter:
         self.say(Severity.INFO, "Landed")
         if self.mode is Mode.AUTO and self.auto is not None:
             self.auto.touched_down(self)
-        if self.armed and self.mode in (Mode.LAND, Mode.RTL, Mode.AUTO):
+        if self.armed and self.mode in LANDING_MODES:
             self._disarm("Disarming motors (landed)")
 
     def contact(self, contact: Contact) -> None:

@@ -26,7 +26,7 @@ from typing import TYPE_CHECKING
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from sitl.geofence import Shape, breached
-from sitl.modes import LandedState, Mode, Severity
+from sitl.modes import LandedState, Mode, Result, Severity
 
 if TYPE_CHECKING:
     from sitl.copter import Copter
@@ -39,16 +39,21 @@ FENCE_POLYGON_BIT = mavlink2.FENCE_TYPE_POLYGON
 LOW, CRITICAL = 1, 2
 """Battery failsafe levels (0: none)."""
 
-# No SmartRTL here: its options fall back as ArduCopter's do without a SmartRTL path.
-GCS_ACTIONS = {1: Mode.RTL, 2: Mode.RTL, 3: Mode.RTL, 4: Mode.LAND, 5: Mode.LAND, 6: Mode.RTL,
-               7: Mode.BRAKE}  # fmt: skip
+GCS_ACTIONS = {1: Mode.RTL, 2: Mode.RTL, 3: Mode.SMART_RTL, 4: Mode.SMART_RTL, 5: Mode.LAND,
+               6: Mode.RTL, 7: Mode.BRAKE}  # fmt: skip
 """FS_GCS_ENABLE -> mode (2: RTL, but an AUTO mission carries on)."""
 BATTERY_ACTIONS: dict[int, Mode | None] = {
-    1: Mode.LAND, 2: Mode.RTL, 3: Mode.RTL, 4: Mode.LAND, 5: None, 6: Mode.RTL, 7: Mode.BRAKE,
+    1: Mode.LAND, 2: Mode.RTL, 3: Mode.SMART_RTL, 4: Mode.SMART_RTL, 5: None, 6: Mode.RTL,
+    7: Mode.BRAKE,
 }  # fmt: skip
 """BATT_FS_LOW_ACT / BATT_FS_CRT_ACT -> mode (5, terminate: stop the motors)."""
-FENCE_ACTIONS = {1: Mode.RTL, 2: Mode.LAND, 3: Mode.RTL, 4: Mode.BRAKE, 5: Mode.LAND}
+FALLBACKS = {3: Mode.RTL, 4: Mode.LAND}
+"""Both failsafes' "SmartRTL or RTL" (3) and "SmartRTL or Land" (4): the mode taken when
+SmartRTL is refused (no path)."""
+FENCE_ACTIONS = {1: Mode.RTL, 2: Mode.LAND, 3: Mode.SMART_RTL, 4: Mode.BRAKE, 5: Mode.SMART_RTL}
 """FENCE_ACTION -> mode (0: report only)."""
+FENCE_FALLBACKS = {3: Mode.RTL, 5: Mode.LAND}
+"""FENCE_ACTION's "SmartRTL or RTL" (3) and "SmartRTL or Land" (5)."""
 
 
 class Failsafes:
@@ -126,7 +131,7 @@ class Failsafes:
         copter.say(Severity.CRITICAL, "GCS Failsafe")
         if action == 2 and copter.mode is Mode.AUTO:
             return
-        self._act(copter, GCS_ACTIONS.get(action, Mode.RTL), "GCS failsafe")
+        self._act(copter, GCS_ACTIONS.get(action, Mode.RTL), "GCS failsafe", FALLBACKS.get(action))
 
     # --- battery ------------------------------------------------------------------
 
@@ -151,7 +156,8 @@ class Failsafes:
         copter.say(Severity.CRITICAL, f"Battery 1 is {name} {volts:.2f}V used {used:.0f} mAh")
         action = round(p["BATT_FS_CRT_ACT"] if level == CRITICAL else p["BATT_FS_LOW_ACT"])
         if action and copter.armed:
-            self._act(copter, BATTERY_ACTIONS.get(action, Mode.RTL), f"battery {name}")
+            self._act(copter, BATTERY_ACTIONS.get(action, Mode.RTL), f"battery {name}",
+                      FALLBACKS.get(action))  # fmt: skip
 
     def _below(self, limit: float, volts: float, attr: str, now: float, timer: float) -> bool:
         if limit <= 0 or volts >= limit:
@@ -193,17 +199,23 @@ class Failsafes:
         copter.say(Severity.CRITICAL, f"Fence Breached: {breach}")
         action = round(copter.params["FENCE_ACTION"])
         if action:
-            self._act(copter, FENCE_ACTIONS.get(action, Mode.RTL), "fence breach")
+            self._act(copter, FENCE_ACTIONS.get(action, Mode.RTL), "fence breach",
+                      FENCE_FALLBACKS.get(action))  # fmt: skip
 
     # --- actions ------------------------------------------------------------------
 
-    def _act(self, copter: Copter, mode: Mode | None, why: str) -> None:
-        """Switch to `mode` (None: stop the motors); on the ground, just disarm."""
+    def _act(
+        self, copter: Copter, mode: Mode | None, why: str, fallback: Mode | None = None
+    ) -> None:
+        """Switch to `mode` (None: stop the motors), or to `fallback` if `mode` is refused; on
+        the ground, just disarm."""
         if copter.landed is LandedState.ON_GROUND or mode is None:
             copter.disarm(force=True)
             return
         if copter.mode is Mode.LAND and mode is not Mode.LAND:
             return
         if copter.mode is not mode:
-            copter.set_mode(mode, why)
+            if copter.set_mode(mode, why) is not Result.ACCEPTED and fallback is not None:
+                mode = fallback
+                copter.set_mode(mode, why)
         logger.warning("%s: %s", why, mode.name)

@@ -24,10 +24,11 @@ class Mode(IntEnum):
     LAND = mavlink2.COPTER_MODE_LAND
     POSHOLD = mavlink2.COPTER_MODE_POSHOLD
     BRAKE = mavlink2.COPTER_MODE_BRAKE
+    SMART_RTL = mavlink2.COPTER_MODE_SMART_RTL
 
 
 ARMABLE_MODES = frozenset({Mode.STABILIZE, Mode.ALT_HOLD, Mode.GUIDED, Mode.LOITER, Mode.POSHOLD})
-"""Modes ArduCopter arms in (AUTO, RTL, LAND and BRAKE refuse arming)."""
+"""Modes ArduCopter arms in (AUTO, RTL, SMART_RTL, LAND and BRAKE refuse arming)."""
 POSITION_MODES = frozenset(Mode) - {Mode.STABILIZE, Mode.ALT_HOLD}
 """Modes that need a position estimate (always available in the simulator)."""
 

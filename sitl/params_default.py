@@ -26,6 +26,7 @@ USED = frozenset({
     "BATT_LOW_MAH", "BATT_CRT_MAH", "BATT_LOW_TIMER", "BATT_FS_LOW_ACT", "BATT_FS_CRT_ACT",
     "FENCE_ENABLE", "FENCE_TYPE", "FENCE_ACTION", "FENCE_RADIUS", "FENCE_ALT_MAX",
     "FENCE_MARGIN", "DISARM_DELAY", "SYSID_THISMAV", "SYSID_MYGCS", "ARMING_CHECK",
+    "RALLY_LIMIT_KM", "RALLY_INCL_HOME", "SRTL_ACCURACY", "SRTL_POINTS",
 })  # fmt: skip
 """Parameters that change the vehicle's behaviour."""
 
@@ -245,6 +246,9 @@ def _fixed(model: VehicleModel) -> list[Spec]:
         ("RALLY_TOTAL", 0, I8, 0, 255),
         ("RALLY_LIMIT_KM", 0.3, F32, 0, _INF),
         ("RALLY_INCL_HOME", 1, I8, 0, 1),
+        ("SRTL_ACCURACY", 2, F32, 0, 10),
+        ("SRTL_POINTS", 300, I16, 0, 500),
+        ("SRTL_OPTIONS", 0, I32, 0, 4),
         ("AUTO_OPTIONS", 0, I32, 0, 255),
         ("RCMAP_ROLL", 1, I8, 1, 16),
         ("RCMAP_PITCH", 2, I8, 1, 16),
