@@ -3,25 +3,43 @@
 The server picks a controller by name and calls it once per control tick
 with the whole fleet (`policies.base.Controller`): ``guidance`` (straight at
 the waypoint), ``orca`` (guidance corrected by reciprocal velocity
-obstacles, the server's default) and ``ppo`` (guidance plus the shipped PPO
-policy's learned correction). Training, evaluation and benchmarks of them live
-here too; this package imports `sitl` and `missions`, never `server`.
+obstacles, the server's default), ``ppo`` (the shipped PPO policy's learned
+correction, passed through ORCA as a safety shield) and ``ppo-unshielded``
+(the same policy without the shield, to measure what the shield does).
+Training, evaluation and benchmarks of them live here too; this package
+imports `sitl` and `missions`, never `server`.
 """
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from policies.base import Controller, FleetObservation
 
-CONTROLLERS = ("orca", "ppo", "guidance")
-"""Names `make_controller` knows, the server's default first: the learned policy does not
-yet keep vehicles as far apart as ORCA (benchmarks/controller), so ORCA flies by default."""
+CONTROLLERS = ("orca", "ppo", "guidance", "ppo-unshielded")
+"""Names `make_controller` knows, the server's default first."""
+
+REPORT_ORDER = ("guidance", "orca", "ppo", "ppo-unshielded")
+"""The same names in the order reports list them: the baselines first."""
+
+PPO_CONTROLLERS = {"ppo": True, "ppo-unshielded": False}
+"""The learned controllers, and whether each passes its set-points through the ORCA shield."""
+
+CONTROLLER_HELP = (
+    "orca = guidance corrected by reciprocal velocity obstacles; ppo = the shipped learned "
+    "policy behind an ORCA safety shield; ppo-unshielded = the same policy alone; "
+    "guidance = straight lines (see benchmarks/controller)"
+)
+"""What the names mean, for every command line that offers them."""
 
 
-def make_controller(name: str, near_miss_m: float = 1.5) -> Controller:
+def make_controller(name: str, near_miss_m: float = 1.5,
+                    policy: Path | str | None = None) -> Controller:
     """The controller called ``name``; ``near_miss_m`` is the airframe's near-miss distance.
 
-    Raises ValueError for an unknown name, and `policies.ppo.PolicyFileError`
-    when the PPO policy cannot be loaded.
+    ``policy`` replaces the shipped PPO policy file. Raises ValueError for an
+    unknown name, and `policies.ppo.PolicyFileError` when the PPO policy
+    cannot be loaded.
     """
     if name == "guidance":
         from policies.guidance import GuidanceController
@@ -31,11 +49,13 @@ def make_controller(name: str, near_miss_m: float = 1.5) -> Controller:
         from policies.orca import OrcaController
 
         return OrcaController.for_near_miss(near_miss_m)
-    if name == "ppo":
+    if name in PPO_CONTROLLERS:
         from policies.ppo import PPOController
 
-        return PPOController(near_miss_m=near_miss_m)
+        return PPOController(policy, near_miss_m=near_miss_m, shield=PPO_CONTROLLERS[name],
+                             name=name)
     raise ValueError(f"unknown controller {name!r}; known: {', '.join(CONTROLLERS)}")
 
 
-__all__ = ["CONTROLLERS", "Controller", "FleetObservation", "make_controller"]
+__all__ = ["CONTROLLERS", "CONTROLLER_HELP", "PPO_CONTROLLERS", "REPORT_ORDER", "Controller",
+           "FleetObservation", "make_controller"]

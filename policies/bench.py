@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from policies import PPO_CONTROLLERS, REPORT_ORDER
 from policies import make_controller as registry_controller
 from policies.base import Controller, FleetObservation
 from sitl.physics import PhysicsVariant, World
@@ -50,7 +51,7 @@ class BenchConfig:
     sizes: tuple[int, ...] = (6, 20)
     """Fleet sizes of the environment and physics measurements."""
     inference_sizes: tuple[int, ...] = (6, 20, 50)
-    controllers: tuple[str, ...] = ("guidance", "orca", "ppo")
+    controllers: tuple[str, ...] = REPORT_ORDER
     model: str = "quad"
     blocks: int = 7
     """Alternating environment / physics blocks per fleet size (the median is reported)."""
@@ -98,7 +99,7 @@ def machine_state() -> dict[str, Any]:
     }
 
 
-CONTROLLERS = ("guidance", "orca", "ppo")
+CONTROLLERS = REPORT_ORDER
 """The controllers of `policies.CONTROLLERS` in report order: the baselines first."""
 
 
@@ -109,12 +110,7 @@ def make_controller(name: str, model: str, policy: Path | str | None = None) -> 
     """
     from policies.sim import NEAR_MISS_M
 
-    near_miss = NEAR_MISS_M[model]
-    if name == "ppo" and policy is not None:
-        from policies.ppo import PPOController
-
-        return PPOController(policy, near_miss_m=near_miss)
-    return registry_controller(name, near_miss)
+    return registry_controller(name, NEAR_MISS_M[model], policy)
 
 
 def _timing_controller(name: str, cfg: BenchConfig) -> tuple[Controller, str]:
@@ -123,7 +119,7 @@ def _timing_controller(name: str, cfg: BenchConfig) -> tuple[Controller, str]:
     Inference time depends on the network's shape, not its weights, so a
     checkout without a trained policy still gets a meaningful figure.
     """
-    if name != "ppo" or cfg.policy is not None:
+    if name not in PPO_CONTROLLERS or cfg.policy is not None:
         return make_controller(name, cfg.model, cfg.policy), ""
     from policies.ppo import PolicyFileError
 
@@ -139,7 +135,8 @@ def _timing_controller(name: str, cfg: BenchConfig) -> tuple[Controller, str]:
             actor_network(spec.size), spec, ActionSpec(), np.zeros(spec.size), np.ones(spec.size)
         )
         return (
-            PPOController(policy, near_miss_m=NEAR_MISS_M[cfg.model]),
+            PPOController(policy, near_miss_m=NEAR_MISS_M[cfg.model],
+                          shield=PPO_CONTROLLERS[name], name=name),
             f"untrained network of the shipped shape ({exc})",
         )
 

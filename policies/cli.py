@@ -15,6 +15,8 @@ import signal
 import sys
 from pathlib import Path
 
+from policies import CONTROLLER_HELP, REPORT_ORDER
+
 
 def _command_line(group: str, kind: str, argv: list[str] | None = None) -> str:
     """The command as typed when it was a ``GROUP KIND`` call, else empty."""
@@ -83,8 +85,9 @@ def add_bench_subcommands(kinds: argparse._SubParsersAction) -> None:  # type: i
     p.add_argument(
         "--controllers",
         nargs="+",
-        default=["guidance", "orca", "ppo"],
-        choices=["guidance", "orca", "ppo"],
+        default=list(REPORT_ORDER),
+        choices=list(REPORT_ORDER),
+        help=CONTROLLER_HELP,
     )
     p.add_argument("--model", default="quad", choices=["quad", "nano"], help="airframe")
     p.add_argument(
@@ -348,8 +351,9 @@ def add_eval_subcommands(kinds: argparse._SubParsersAction) -> None:  # type: ig
     p.add_argument(
         "--controllers",
         nargs="+",
-        default=["guidance", "orca", "ppo"],
-        choices=["guidance", "orca", "ppo"],
+        default=list(REPORT_ORDER),
+        choices=list(REPORT_ORDER),
+        help=CONTROLLER_HELP,
     )
     p.add_argument("--seeds", type=_positive, default=2, help="seeds 0..N-1 per row")
     p.add_argument(

@@ -26,6 +26,7 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+from policies import PPO_CONTROLLERS
 from policies.base import Controller
 from policies.bench import CONTROLLERS, machine_state, make_controller
 from policies.pool import LARGE_BOUND, SMALL_BOUND
@@ -162,10 +163,11 @@ def run_evaluation(
     """
     _check(cfg)
     previous = _previous(out_dir, cfg) if keep else None
-    if previous and "ppo" in cfg.controllers:
+    if previous and any(c in PPO_CONTROLLERS for c in cfg.controllers):
         current = policy_id(cfg.policy)
         previous["runs"] = [
-            r for r in previous["runs"] if r["controller"] != "ppo" or r.get("policy_id") == current
+            r for r in previous["runs"]
+            if r["controller"] not in PPO_CONTROLLERS or r.get("policy_id") == current
         ]
     scenarios = protocol(cfg)
     done = (
@@ -176,13 +178,13 @@ def run_evaluation(
     )
     todo = [(sc, name, seed) for sc in scenarios for name in cfg.controllers
             for seed in range(cfg.seeds) if (sc.name, name, seed) not in done]  # fmt: skip
-    policy = policy_id(cfg.policy) if any(t[1] == "ppo" for t in todo) else None
+    policy = policy_id(cfg.policy) if any(t[1] in PPO_CONTROLLERS for t in todo) else None
     tracks: dict[str, Any] = {}
     if previous and previous["trajectories"]["scenario"] == plot_name:
         tracks.update(previous["trajectories"]["by_controller"])
     runs, new_tracks = _fly_all(todo, cfg, plot_name, progress)
     for row in runs:
-        if row["controller"] == "ppo":
+        if row["controller"] in PPO_CONTROLLERS:
             row["policy_id"] = policy
     runs = [*(previous["runs"] if previous else []), *runs]
     tracks.update(new_tracks)
@@ -395,32 +397,39 @@ def render_markdown(result: dict[str, Any]) -> str:
 
 
 def _targets(summary: list[dict[str, Any]]) -> list[str]:
-    """The issue's targets for ``ppo`` against ``guidance`` and ``orca``, per scenario."""
+    """The issue's targets for each learned controller against ``guidance`` and ``orca``."""
     by = {(s["name"], s["controller"]): s for s in summary}
     names = list(dict.fromkeys(s["name"] for s in summary))
     rows = []
     for name in names:
-        ppo, gd, orca = by.get((name, "ppo")), by.get((name, "guidance")), by.get((name, "orca"))
-        if ppo is None or gd is None:
-            continue
-        fewer = (100.0 * (1.0 - ppo["near_misses"] / gd["near_misses"])
-                 if gd["near_misses"] > 0 else None)  # fmt: skip
-        rows.append([
-            name, _fmt(100.0 * ppo["completion"], 1),
-            _fmt(fewer, 0) if fewer is not None else "- (guidance has none)",
-            _fmt(orca["near_misses"], 1) if orca else "-", _fmt(ppo["near_misses"], 1),
-            _fmt(ppo["collisions"], 0),
-            _fmt(100.0 * (ppo["mission_time_s"] / gd["mission_time_s"] - 1.0), 0)
-            if gd["mission_time_s"] > 0 else "-",
-        ])  # fmt: skip
+        gd, orca = by.get((name, "guidance")), by.get((name, "orca"))
+        for learned in PPO_CONTROLLERS:
+            ppo = by.get((name, learned))
+            if ppo is None or gd is None:
+                continue
+            fewer = (100.0 * (1.0 - ppo["near_misses"] / gd["near_misses"])
+                     if gd["near_misses"] > 0 else None)  # fmt: skip
+            rows.append([
+                name, learned, _fmt(100.0 * ppo["completion"], 1),
+                _fmt(fewer, 0) if fewer is not None else "- (guidance has none)",
+                _fmt(orca["near_misses"], 1) if orca else "-", _fmt(ppo["near_misses"], 1),
+                _fmt(ppo["collisions"], 0), _percent_over(ppo, gd), _percent_over(ppo, orca),
+            ])  # fmt: skip
     if not rows:
         return []
     return ["## PPO against the targets", "",
             "Targets: 100% completion, >= 90% fewer near-misses than guidance and no more than "
             "orca, zero collisions, mission time within 10% of guidance.", "",
-            *_table(["scenario", "ppo completion %", "near-misses fewer than guidance %",
-                     "orca near-misses", "ppo near-misses", "ppo collisions",
-                     "time vs guidance %"], rows), ""]  # fmt: skip
+            *_table(["scenario", "controller", "completion %",
+                     "near-misses fewer than guidance %", "orca near-misses", "near-misses",
+                     "collisions", "time vs guidance %", "time vs orca %"], rows), ""]  # fmt: skip
+
+
+def _percent_over(row: dict[str, Any], baseline: dict[str, Any] | None) -> str:
+    """Mission time of ``row`` over ``baseline``'s [%], or "-" without a baseline."""
+    if baseline is None or baseline["mission_time_s"] <= 0:
+        return "-"
+    return _fmt(100.0 * (row["mission_time_s"] / baseline["mission_time_s"] - 1.0), 0)
 
 
 def plot(result: dict[str, Any], out_dir: Path) -> list[Path]:

@@ -17,7 +17,7 @@ keeps each vehicle's last actions by vehicle id.
 from __future__ import annotations
 
 import json
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
 
@@ -146,12 +146,16 @@ class PPOController:
         policy: A loaded policy, or a path; default the shipped one.
         near_miss_m: The airframe's near-miss distance [m], an input of the
             policy that tells it how far apart to keep (1.5 quad, 0.3 nano).
+        shield: Pass the policy's set-points through ORCA (`ActionSpec.shield`),
+            so the learned correction cannot steer into a neighbour; None keeps
+            what the policy file says (how it was trained).
     """
 
     name = "ppo"
 
     def __init__(self, policy: ActorPolicy | Path | str | None = None,
-                 near_miss_m: float = 1.5) -> None:
+                 near_miss_m: float = 1.5, shield: bool | None = None,
+                 name: str = "ppo") -> None:
         if policy is None or isinstance(policy, (str, Path)):
             policy = load_policy(policy or DEFAULT_POLICY)
         # One thread: a batch of tens of rows gains nothing from more, and on a busy
@@ -160,6 +164,9 @@ class PPOController:
         torch.set_num_threads(1)
         self.policy = policy
         self.near_miss_m = near_miss_m
+        self.name = name
+        self.action_spec = (policy.action_spec if shield is None
+                            else replace(policy.action_spec, shield=shield))
         self._history: dict[int, np.ndarray] = {}
 
     def reset(self) -> None:
@@ -171,7 +178,7 @@ class PPOController:
             return np.zeros((0, 3))
         ids = obs.vehicle_ids if obs.vehicle_ids is not None else np.arange(n)
         history = np.stack([self._history.get(int(i), np.zeros((HISTORY, 3))) for i in ids])
-        spec = self.policy.action_spec
+        spec = self.action_spec
         base = spec.base_velocity(obs, self.near_miss_m)
         x = build_observation(obs, history, self.near_miss_m, self.policy.obs_spec, base)
         actions = self.policy.act(x)

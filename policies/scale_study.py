@@ -19,7 +19,7 @@ from typing import Any
 
 from tqdm import tqdm
 
-from policies import make_controller
+from policies import CONTROLLER_HELP, REPORT_ORDER, make_controller
 from policies.pool import SMALL_BOUND
 from policies.runner import run_episode, summarise
 from policies.scenarios import Scenario, antipodal_scenario, pool_scenario, scaled_bounds
@@ -118,8 +118,8 @@ def add_eval_subcommands(kinds: argparse._SubParsersAction) -> None:  # type: ig
     p = kinds.add_parser("scale", help="controllers at 2 to 50 vehicles, both airframes",
                          formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("--out", default="benchmarks/controller")
-    p.add_argument("--controllers", nargs="+", default=["guidance", "orca", "ppo"],
-                   choices=["guidance", "orca", "ppo"])
+    p.add_argument("--controllers", nargs="+", default=list(REPORT_ORDER),
+                   choices=list(REPORT_ORDER), help=CONTROLLER_HELP)
     p.add_argument("--sizes", nargs="+", type=int, default=list(SIZES))
     p.add_argument("--seeds", type=int, default=2)
     p.add_argument("--airframes", nargs="+", default=["quad", "nano"], choices=["quad", "nano"])

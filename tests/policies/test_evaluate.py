@@ -102,8 +102,8 @@ def test_targets_table_compares_ppo_with_guidance_and_orca() -> None:
                     _summary("swap-6", "ppo", 1.0, 10.5)],
     }  # fmt: skip
     table = render_markdown(result)
-    row = next(line for line in table.splitlines() if line.startswith("| swap-6 | 100.0"))
-    assert row == "| swap-6 | 100.0 | 95 | 1.0 | 1.0 | 0 | 5 |"
+    row = next(line for line in table.splitlines() if line.startswith("| swap-6 | ppo | 100.0"))
+    assert row == "| swap-6 | ppo | 100.0 | 95 | 1.0 | 1.0 | 0 | 5 | -12 |"
     assert "| swap-6 | quad | ppo | 2 | 100.0 |" in table
 
 

@@ -8,9 +8,21 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
-from policies.observation import ObservationSpec
-from policies.ppo import DEFAULT_POLICY, PolicyFileError, PPOController, load_policy
+from policies import make_controller
+from policies.base import FleetObservation
+from policies.guidance import guidance_velocity
+from policies.observation import ActionSpec, ObservationSpec
+from policies.orca import OrcaController
+from policies.ppo import (
+    DEFAULT_POLICY,
+    ActorPolicy,
+    PolicyFileError,
+    PPOController,
+    actor_network,
+    load_policy,
+)
 from policies.runner import run_episode
 from policies.scenarios import pool_scenario
 from policies.sim import SimConfig
@@ -147,3 +159,34 @@ def test_shipped_policy_loads_and_matches_the_layout() -> None:
     meta = policy.metadata
     for key in ("command", "steps", "seed", "wall_time_s", "evaluation"):
         assert key in meta
+
+
+def _zero_policy() -> ActorPolicy:
+    """A policy whose correction is always zero: it flies its base (the guidance law)."""
+    spec = ObservationSpec()
+    network = actor_network(spec.size, (8,))
+    for param in network.parameters():
+        torch.nn.init.zeros_(param)
+    return ActorPolicy(network, spec, ActionSpec(base="guidance"), np.zeros(spec.size),
+                       np.ones(spec.size))
+
+
+def test_the_shield_turns_a_head_on_correction_into_orca_and_names_follow() -> None:
+    obs = FleetObservation(
+        positions=np.array([[0.0, 0.0, 5.0], [4.0, 0.0, 5.0]]),
+        velocities=np.array([[2.0, 0.0, 0.0], [-2.0, 0.0, 0.0]]),
+        targets=np.array([[20.0, 0.0, 5.0], [-20.0, 0.0, 5.0]]),
+        max_speed_mps=np.array([5.0, 5.0]),
+        vehicle_ids=np.array([1, 2]),
+    )
+    bare = PPOController(_zero_policy(), shield=False).setpoints(obs)
+    shielded = PPOController(_zero_policy(), shield=True).setpoints(obs)
+    assert np.allclose(bare, guidance_velocity(obs))
+    orca = OrcaController.for_near_miss(1.5).setpoints(obs, preferred=guidance_velocity(obs))
+    assert np.allclose(shielded, orca)
+    closing = lambda v: float(v[0, 0] - v[1, 0])  # noqa: E731 - speed along the line A -> B
+    assert closing(shielded) < closing(bare) - 1.0
+    assert make_controller("ppo").name == "ppo"
+    assert make_controller("ppo").action_spec.shield
+    unshielded = make_controller("ppo-unshielded")
+    assert unshielded.name == "ppo-unshielded" and not unshielded.action_spec.shield
