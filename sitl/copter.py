@@ -480,8 +480,9 @@ class Copter:
 
     def contact(self, contact: Contact) -> None:
         """A contact PyBullet found: any with another vehicle, or the ground touched faster
-        than CRASH_TOUCHDOWN_MPS, is a crash of an armed vehicle."""
-        if not self.armed:
+        than CRASH_TOUCHDOWN_MPS, is a crash of an armed vehicle (unless FS_CRASH_CHECK is 0,
+        which turns every crash check off, as in ArduCopter)."""
+        if not self.armed or self.params["FS_CRASH_CHECK"] < 0.5:
             return
         if contact.other is not None:
             self._crash(f"collision at {contact.speed_mps:.1f} m/s")
@@ -490,7 +491,9 @@ class Copter:
 
     def _check_crash(self, s: RigidState, now: float) -> None:
         tilt = math.acos(max(-1.0, min(1.0, s.rot[8])))
-        if not self.armed or self.landed is LandedState.ON_GROUND or tilt < CRASH_TILT_RAD:
+        if not self.armed or self.landed is LandedState.ON_GROUND or tilt < CRASH_TILT_RAD or (
+            self.params["FS_CRASH_CHECK"] < 0.5
+        ):
             self._tilted_since = None
             return
         if self._tilted_since is None:

@@ -140,3 +140,19 @@ def test_vehicles_passing_each_other_clear_do_not_crash(pair: Pair) -> None:
     assert b.set_guided_target(Target(position=(-8.0, 0.0, 6.0)))
     pair.run_until(lambda: pair.a.state.x > 12.0 and pair.b.state.x < -4.0, 20.0)
     assert a.armed and b.armed and a.crashes == b.crashes == 0
+
+
+def test_fs_crash_check_0_turns_the_crash_checks_off(pair: Pair) -> None:
+    a, b = pair.a.copter, pair.b.copter
+    for c in (a, b):
+        c.params.set("FS_CRASH_CHECK", 0)
+        assert c.set_mode(Mode.GUIDED) is Result.ACCEPTED
+        assert c.arm() is Result.ACCEPTED
+        assert c.takeoff(3.0) is Result.ACCEPTED
+    seen = record_contacts(a)
+    pair.run_until(lambda: a.landed is b.landed is LandedState.IN_AIR, 10.0)
+    assert a.set_guided_target(Target(position=(16.0, 0.0, 3.0)))
+    assert b.set_guided_target(Target(position=(-8.0, 0.0, 3.0)))
+    pair.run_until(lambda: any(k.other is not None for k in seen), 10.0)  # they did touch
+    pair.run(1.0)
+    assert a.armed and b.armed and a.crashes == b.crashes == 0
