@@ -4,8 +4,9 @@ The server picks a controller by name and calls it once per control tick
 with the whole fleet (`policies.base.Controller`): ``guidance`` (straight at
 the waypoint), ``orca`` (guidance corrected by reciprocal velocity
 obstacles, the server's default), ``ppo`` (the shipped PPO policy's learned
-correction, passed through ORCA as a safety shield) and ``ppo-unshielded``
-(the same policy without the shield, to measure what the shield does).
+correction, flown as it was trained) and ``ppo-shielded`` (the same policy's
+set-points passed through ORCA again as a safety shield, to measure what a
+shield costs a policy that was not trained behind one).
 Training, evaluation and benchmarks of them live here too; this package
 imports `sitl` and `missions`, never `server`.
 """
@@ -16,19 +17,21 @@ from pathlib import Path
 
 from policies.base import Controller, FleetObservation
 
-CONTROLLERS = ("orca", "ppo", "guidance", "ppo-unshielded")
+CONTROLLERS = ("orca", "ppo", "guidance", "ppo-shielded")
 """Names `make_controller` knows, the server's default first."""
 
-REPORT_ORDER = ("guidance", "orca", "ppo", "ppo-unshielded")
+REPORT_ORDER = ("guidance", "orca", "ppo", "ppo-shielded")
 """The same names in the order reports list them: the baselines first."""
 
-PPO_CONTROLLERS = {"ppo": True, "ppo-unshielded": False}
-"""The learned controllers, and whether each passes its set-points through the ORCA shield."""
+PPO_CONTROLLERS: dict[str, bool | None] = {"ppo": None, "ppo-shielded": True}
+"""The learned controllers, and whether each passes its set-points through the ORCA shield
+(None: as the policy file says, that is, as it was trained)."""
 
 CONTROLLER_HELP = (
     "orca = guidance corrected by reciprocal velocity obstacles; ppo = the shipped learned "
-    "policy behind an ORCA safety shield; ppo-unshielded = the same policy alone; "
-    "guidance = straight lines (see benchmarks/controller)"
+    "policy (a correction to ORCA's velocity); ppo-shielded = the same policy with its "
+    "set-points passed through ORCA again; guidance = straight lines "
+    "(see benchmarks/controller)"
 )
 """What the names mean, for every command line that offers them."""
 

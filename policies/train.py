@@ -138,9 +138,16 @@ def make_vec_env(cfg: TrainConfig) -> VehicleVecEnv:
 
 
 def eval_scenarios() -> list[tuple[str, Scenario]]:
-    """Fixed checks during training: crossing traffic and pools, both airframes."""
+    """Fixed checks during training: crossing traffic and pools, both airframes.
+
+    The 20-quad swap and the dense pool are where a learned correction most
+    often trades separation for time (benchmarks/controller), so they are here.
+    """
     return [
         ("quad", antipodal_scenario(6, max_speed_mps=5.0, seed=1)),
+        ("quad", antipodal_scenario(20, max_speed_mps=5.0, seed=3)),
+        ("quad", pool_scenario(6, 60, SMALL_BOUND, seed=13, max_speed_mps=5.0,
+                               spacing_m=3.75)),
         ("quad", pool_scenario(6, 20, scaled_bounds(SMALL_BOUND, 3.0), seed=11,
                                max_speed_mps=4.0, spacing_m=3.0)),
         ("nano", antipodal_scenario(6, radius_m=2.5, spacing_m=0.8, max_speed_mps=1.5,

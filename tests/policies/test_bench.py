@@ -67,7 +67,7 @@ def test_orca_controller_is_set_up_for_the_airframe() -> None:
 def test_cli_registers_bench_controller(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     args = build_parser().parse_args(["bench", "controller", "--out", str(tmp_path)])
     assert args.sizes == [6, 20] and args.inference_sizes == [6, 20, 50]
-    assert args.controllers == ["guidance", "orca", "ppo", "ppo-unshielded"]
+    assert args.controllers == ["guidance", "orca", "ppo", "ppo-shielded"]
     code = main(["bench", "controller", "--out", str(tmp_path), "--sizes", "2", "--blocks", "1",
                  "--block-steps", "2", "--resets", "2", "--inference-sizes", "2",
                  "--controllers", "guidance", "--no-progress"])  # fmt: skip

@@ -186,7 +186,8 @@ def test_the_shield_turns_a_head_on_correction_into_orca_and_names_follow() -> N
     assert np.allclose(shielded, orca)
     closing = lambda v: float(v[0, 0] - v[1, 0])  # noqa: E731 - speed along the line A -> B
     assert closing(shielded) < closing(bare) - 1.0
-    assert make_controller("ppo").name == "ppo"
-    assert make_controller("ppo").action_spec.shield
-    unshielded = make_controller("ppo-unshielded")
-    assert unshielded.name == "ppo-unshielded" and not unshielded.action_spec.shield
+    as_trained = make_controller("ppo")
+    assert as_trained.name == "ppo"
+    assert as_trained.action_spec == as_trained.policy.action_spec  # the file's own setting
+    shield = make_controller("ppo-shielded")
+    assert shield.name == "ppo-shielded" and shield.action_spec.shield
