@@ -62,8 +62,13 @@ def test_ftp_is_refused_at_once(running: RunningFleet) -> None:
     name = b"@PARAM/param.pck"
     header = struct.pack("<HBBBBBBI", 7, 0, OP_OPEN_FILE_RO, len(name), 0, 0, 0, 0)
     payload = list((header + name).ljust(251, b"\0"))
+    peer.drain()
+    sent_at = peer.wait_for("ATTITUDE", 1).time_boot_ms
     peer.send(peer.mav.file_transfer_protocol_encode(0, 1, 1, payload), addr)
-    reply = peer.wait_for("FILE_TRANSFER_PROTOCOL", 1, timeout_s=1.0)
+    reply = peer.wait_for("FILE_TRANSFER_PROTOCOL", 1, timeout_s=20.0)
+    # "At once" on the vehicle's clock, so a busy machine cannot turn it into a verdict:
+    # the NAK comes before the vehicle has flown another 0.5 s (MAVProxy waits 12 s).
+    assert peer.wait_for("ATTITUDE", 1).time_boot_ms - sent_at < 500
     seq, _session, opcode, size, req, *_ = struct.unpack_from("<HBBBBBBI", bytes(reply.payload))
     assert (seq, opcode, size, req) == (8, OP_NAK, 1, OP_OPEN_FILE_RO)
     assert reply.payload[12] == ERR_FILE_NOT_FOUND
