@@ -25,6 +25,7 @@ from server.execution.failsafe import FailsafeGuard
 from server.mavlink.commands import Commander
 from server.mavlink.link import MavlinkLink
 from server.mavlink.params import ParamClient
+from server.mavlink.router import GroundStationRouter
 from server.mavlink.tlog import TlogWriter
 from server.mavlink.vehicles import VehicleRegistry
 from server.planning import PlanningPool
@@ -47,7 +48,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         if interrupted:
             log.warning("%d mission(s) from a previous run marked interrupted", interrupted)
         log.info("allocators: %s", ", ".join(allocator_names()))  # import them before flying
-        link = MavlinkLink(settings.system_id, settings.component_id)
+        key = settings.signing_bytes()
+        link = MavlinkLink(settings.system_id, settings.component_id, key)
+        if key is not None:
+            log.info("MAVLink signing on: unsigned or wrongly signed vehicle traffic is ignored")
         registry = VehicleRegistry()
         link.handlers.append(registry.handle)
         tlog = None
@@ -60,6 +64,13 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         if tlog is not None:
             link.handlers.append(tlog)
         await link.open(settings.mavlink)
+        router = None
+        if settings.gcs_router:
+            router = GroundStationRouter(
+                link, registry, settings.system_id, settings.component_id, key,
+                settings.gcs_peer_timeout_s,
+            )  # fmt: skip
+            await router.open(settings.gcs_router)
         commander = Commander(
             link,
             registry,
@@ -102,8 +113,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         log.info("controller: %s", settings.controller)
         app.state.settings, app.state.registry, app.state.service = settings, registry, service
         app.state.token = load_or_create_token(settings) if settings.require_token else None
-        app.state.link = link
-        beat = asyncio.get_running_loop().create_task(_heartbeats(commander))
+        app.state.link, app.state.router = link, router
+        beat = asyncio.get_running_loop().create_task(_heartbeats(commander, router))
         survey = asyncio.get_running_loop().create_task(service.survey_interrupted())
         try:
             yield
@@ -118,6 +129,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             service.writer.close()
             planner.close()
             link.close()
+            if router is not None:
+                router.close()
             if tlog is not None:
                 tlog.close()
             store.close()
@@ -140,7 +153,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     return app
 
 
-async def _heartbeats(commander: Commander) -> None:
+async def _heartbeats(commander: Commander, router: GroundStationRouter | None) -> None:
     while True:
         commander.heartbeat()
+        if router is not None:
+            router.heartbeat()
         await asyncio.sleep(1.0)

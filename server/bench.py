@@ -83,7 +83,7 @@ def _one_size(n: int, args: argparse.Namespace) -> dict[str, Any]:
         stdout=(tmp / "sitl.log").open("w"), stderr=subprocess.STDOUT,
     )  # fmt: skip
     try:
-        return asyncio.run(_measure(n, f"http://127.0.0.1:{http}/api/v1", args))
+        return asyncio.run(_measure(n, f"http://127.0.0.1:{http}/api/v1", args, tmp))
     finally:
         for proc in (server, sitl):
             proc.terminate()
@@ -93,9 +93,11 @@ def _one_size(n: int, args: argparse.Namespace) -> dict[str, Any]:
                 proc.kill()
 
 
-async def _measure(n: int, base: str, args: argparse.Namespace) -> dict[str, Any]:
+async def _measure(n: int, base: str, args: argparse.Namespace, tmp: Path) -> dict[str, Any]:
     async with httpx.AsyncClient(base_url=base, timeout=60) as client:
         await _until(client, lambda c: _connected(c, n), 180)
+        token = (tmp / "api_token").read_text().strip()  # written by the server at its start
+        client.headers["Authorization"] = f"Bearer {token}"
         mission = {"name": f"bench-{n}", "hold_s": 600.0, "takeoff_alt_m": 10.0,
                    "vehicles": [{"id": k} for k in range(1, n + 1)],
                    "waypoints": [[5.0 * ((k - 1) % 10), 20.0 + 5.0 * ((k - 1) // 10), 10.0]
@@ -107,7 +109,7 @@ async def _measure(n: int, base: str, args: argparse.Namespace) -> dict[str, Any
         await _until(client, lambda c: _all_flying(c, mission_id), 300)
         await asyncio.sleep(args.seconds)
         idle = await _ticks(client, mission_id)
-        latencies = await _load(base, mission_id, args)
+        latencies = await _load(base, mission_id, args, client.headers)
         busy = await _ticks(client, mission_id)
         await client.post(f"/missions/{mission_id}/abort")
     return {"vehicles": n, "idle": idle, "loaded": busy, "http": latencies,
@@ -141,7 +143,9 @@ async def _ticks(client: httpx.AsyncClient, mission_id: int) -> dict[str, Any]:
     return dict(view["progress"]["tick_ms"])
 
 
-async def _load(base: str, mission_id: int, args: argparse.Namespace) -> dict[str, Any]:
+async def _load(
+    base: str, mission_id: int, args: argparse.Namespace, headers: httpx.Headers
+) -> dict[str, Any]:
     """Readers and plan submitters for ``args.seconds``; request latencies [ms]."""
     stop = time.monotonic() + args.seconds
     reads: list[float] = []
@@ -173,7 +177,9 @@ async def _load(base: str, mission_id: int, args: argparse.Namespace) -> dict[st
             plans.append(1000 * (time.perf_counter() - t))
             codes[code] = codes.get(code, 0) + 1
 
-    async with httpx.AsyncClient(base_url=base, timeout=120, limits=limits) as client:
+    async with httpx.AsyncClient(
+        base_url=base, timeout=120, limits=limits, headers=headers
+    ) as client:
         await asyncio.gather(*(reader(client, k) for k in range(args.readers)),
                              *(submitter(client) for _ in range(args.submitters)))  # fmt: skip
     return {"reads": len(reads), "read_p50_ms": _q(reads, 0.5), "read_p99_ms": _q(reads, 0.99),

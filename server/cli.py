@@ -46,6 +46,30 @@ def _add_serve(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
         action="append",
         help="MAVLink connection string, repeatable (default udpin:0.0.0.0:14540)",
     )
+    p.add_argument(
+        "--gcs-router",
+        action="append",
+        metavar="CONN",
+        help="ground-station router endpoint, repeatable: udpin:HOST:PORT listens for ground "
+        "stations, udpout:HOST:PORT sends to one that listens (QGroundControl: "
+        "udpout:127.0.0.1:14550); default none",
+    )
+    key = p.add_mutually_exclusive_group()
+    key.add_argument(
+        "--signing-key",
+        metavar="KEY",
+        help="MAVLink 2 signing key, as the SITL's --signing-key takes it (64 hex digits or a "
+        "passphrase): sign what the server sends, ignore unsigned vehicle traffic",
+    )
+    key.add_argument("--signing-key-file", type=Path, metavar="FILE", help="the key from a file")
+    p.add_argument(
+        "--no-token",
+        dest="require_token",
+        action="store_false",
+        default=None,
+        help="let anyone who reaches the HTTP port submit, pause and abort (default: a bearer "
+        "token, generated into DATA_DIR/api_token on first start)",
+    )
     p.add_argument("--data-dir", type=Path, help="where the SQLite database lives (default ./data)")
     p.add_argument("--database-url", help="SQLAlchemy URL instead of the SQLite file")
     p.add_argument(
@@ -100,8 +124,12 @@ def _serve(args: argparse.Namespace) -> int:
             controller=args.controller,
             near_miss_m=args.near_miss,
             gcs_failsafe=args.gcs_failsafe,
+            gcs_router=args.gcs_router,
+            signing_key=args.signing_key,
+            signing_key_file=args.signing_key_file,
+            require_token=args.require_token,
         )
-        _probe_udp(settings.mavlink)
+        _probe_udp([*settings.mavlink, *settings.gcs_router])
     except (ValidationError, OSError, ValueError) as exc:
         print(f"swarmlink serve: error: {exc}", file=sys.stderr)
         return 2

@@ -10,7 +10,7 @@ import tomllib
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import Field, field_validator
+from pydantic import Field, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 
@@ -24,6 +24,28 @@ class Settings(BaseSettings):
     mavlink: list[str] = Field(
         default_factory=lambda: ["udpin:0.0.0.0:14540"],
         description="MAVLink connection strings (udpin:HOST:PORT, udpout:HOST:PORT).",
+    )
+    gcs_router: list[str] = Field(
+        default_factory=list,
+        description="Ground-station router endpoints, where a ground station sees the whole "
+        "fleet and the server: udpin:HOST:PORT listens for ground stations that connect "
+        "(MAVProxy --master udpout:HOST:PORT), udpout:HOST:PORT sends to one that listens "
+        "(QGroundControl on 14550). Empty: no router.",
+    )
+    gcs_peer_timeout_s: float = Field(
+        30.0,
+        gt=0,
+        allow_inf_nan=False,
+        description="A ground station silent this long is no longer routed to [s, wall].",
+    )
+    signing_key: str | None = Field(
+        None,
+        description="MAVLink 2 signing key (64 hex digits, or a passphrase hashed as MAVProxy "
+        "and the SITL's --signing-key do): the server signs what it sends and ignores "
+        "unsigned or wrongly signed traffic. None: no signing.",
+    )
+    signing_key_file: Path | None = Field(
+        None, description="A file holding the signing key (instead of signing_key)."
     )
     system_id: int = Field(250, ge=1, le=254, description="MAVLink system id of the server.")
     component_id: int = Field(
@@ -135,12 +157,17 @@ class Settings(BaseSettings):
         "centre]; the PPO policy keeps its spacing by it (1.5 for quads, 0.3 for nano quads).",
     )
     require_token: bool = Field(
-        False,
+        True,
         description="Require a bearer token on every mutating endpoint (api_token, or one "
-        "generated on first start into data_dir/api_token, owner-only, printed once).",
+        "generated on first start into data_dir/api_token, owner-only, printed once). Off: "
+        "anyone who reaches the port may submit, pause and abort.",
     )
     api_token: str | None = Field(None, min_length=16, description="The API token, if given.")
-    open_reads: bool = Field(True, description="With require_token: reads need no token.")
+    open_reads: bool = Field(
+        True,
+        description="With require_token: reads (missions, vehicles, streams) need no token; "
+        "off: they need it too (the health check stays open).",
+    )
     max_body_bytes: int = Field(
         1_000_000, ge=1024, description="Largest request body the API reads [bytes]; beyond: 413."
     )
@@ -173,7 +200,7 @@ class Settings(BaseSettings):
             raise ValueError(f"unknown controller {value!r}; known: {', '.join(CONTROLLERS)}")
         return value
 
-    @field_validator("mavlink")
+    @field_validator("mavlink", "gcs_router")
     @classmethod
     def _parseable(cls, value: list[str]) -> list[str]:
         from server.mavlink.link import Endpoint
@@ -181,6 +208,17 @@ class Settings(BaseSettings):
         for text in value:
             Endpoint.parse(text)
         return value
+
+    @model_validator(mode="after")
+    def _one_signing_key(self) -> Settings:
+        self.signing_bytes()
+        return self
+
+    def signing_bytes(self) -> bytes | None:
+        """The 32-byte signing key, or None when signing is off."""
+        from server.mavlink.signing import key_from_settings
+
+        return key_from_settings(self.signing_key, self.signing_key_file)
 
     def resolved_database_url(self) -> str:
         """The database URL, defaulting to a SQLite file under ``data_dir``."""

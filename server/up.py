@@ -146,7 +146,15 @@ def add_up(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         "--gcs-port",
         type=int,
         default=14550,
-        help="UDP port every vehicle also streams to (QGroundControl / MAVProxy)",
+        help="UDP port on 127.0.0.1 where the server's ground-station router sends the whole "
+        "fleet and itself (QGroundControl listens there; MAVProxy: --master "
+        "udpin:127.0.0.1:PORT); the vehicles no longer send there directly; 0: no router",
+    )
+    p.add_argument(
+        "--signing-key",
+        metavar="KEY",
+        help="MAVLink 2 signing between the server and the vehicles (64 hex digits or a "
+        "passphrase); a ground station on --gcs-port then needs the key too",
     )
     p.add_argument("--base-port", type=int, default=14580, help="vehicle k binds UDP base-port + k")
     p.add_argument(
@@ -254,9 +262,10 @@ def _start_children(
         str(args.base_port),
         "--out",
         f"127.0.0.1:{args.mavlink_port}",
-        "--out",
-        f"127.0.0.1:{args.gcs_port}",
+        "--no-gcs",  # ground stations go through the server's router
     ]
+    signing = ["--signing-key", args.signing_key] if args.signing_key else []
+    router = ["--gcs-router", f"udpout:127.0.0.1:{args.gcs_port}"] if args.gcs_port else []
     server_cmd = [
         py,
         "-m",
@@ -273,7 +282,10 @@ def _start_children(
         "--near-miss",
         str(NEAR_MISS_M[args.model]),
         *([] if getattr(args, "gcs_failsafe", True) else ["--no-gcs-failsafe"]),
+        *router,
+        *signing,
     ]
+    sitl_cmd += signing
     children: Children = {}
     stack.callback(_stop_all, children)
     for name, cmd in (("server", server_cmd), ("sitl", sitl_cmd)):
@@ -326,9 +338,12 @@ def _fly(
     with httpx.Client(base_url=base, timeout=10.0) as client:
         _wait_for(lambda: _ready(client), 120, "the server and its planner", alive)
         token = data_dir / "api_token"  # written by a server that requires a token
+        page = f"http://127.0.0.1:{args.http_port}/"
         if token.exists():
-            client.headers["Authorization"] = f"Bearer {token.read_text().strip()}"
-        print(f"web view: http://127.0.0.1:{args.http_port}/", file=sys.stderr)
+            secret = token.read_text().strip()
+            client.headers["Authorization"] = f"Bearer {secret}"
+            page += f"#token={secret}"  # the page stores it and drops it from the address
+        print(f"web view: {page}", file=sys.stderr)
         _wait_for(lambda: _connected(client) >= n, 60, f"{n} vehicles to connect", alive)
         interrupted = _interrupted(client, alive)
         if interrupted and not (args.resume or args.abort_interrupted):

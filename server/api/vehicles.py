@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from fastapi import APIRouter
+from fastapi import APIRouter, Request
 
 from missions.allocators import allocator_names
 from server.api.deps import READ, RegistryDep, ServiceDep, SettingsDep
@@ -33,6 +33,18 @@ async def list_allocators() -> list[str]:
 
 
 @router.get("/health")
-async def health(service: ServiceDep) -> dict[str, str]:
-    """``status`` ok once serving; ``planner`` ready once its workers have started."""
-    return {"status": "ok", "planner": "ready" if service.planner.ready else "starting"}
+async def health(service: ServiceDep, request: Request) -> dict[str, Any]:
+    """``status`` ok once serving; ``planner`` ready once its workers have started.
+
+    ``mavlink`` and ``gcs_router`` count the packets of the vehicle link and of the
+    ground-station router by outcome (``accepted``, ``rejected``: malformed or, with
+    signing, unsigned or wrongly signed; ``to_vehicles``, ``to_gcs``, ...).
+    """
+    state = request.app.state
+    router = getattr(state, "router", None)
+    return {
+        "status": "ok",
+        "planner": "ready" if service.planner.ready else "starting",
+        "mavlink": dict(state.link.stats),
+        "gcs_router": dict(router.stats) if router is not None else None,
+    }

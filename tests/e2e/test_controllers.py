@@ -11,7 +11,6 @@ import json
 from collections.abc import Iterator
 from pathlib import Path
 
-import httpx
 import pytest
 
 import missions
@@ -43,7 +42,7 @@ def test_example_mission(controller: str, stack: Stack) -> None:
     distance below which two level quads' collision boxes overlap.
     """
     mission = json.loads((EXAMPLES / "waypoints_6x20.json").read_text())
-    with httpx.Client(base_url=stack.base, timeout=10) as client:
+    with stack.client(10) as client:
         view = fly(stack, client, mission)
     results = view["results"]
     assert results["controller"] == controller and results["tasks_done"] == 20
@@ -72,7 +71,7 @@ def test_crossing_paths(controller: str, stack: Stack) -> None:
     with none closer than 1.56 m, just outside the near-miss distance).
     """
     mission = json.loads((EXAMPLES / "crossing_6.json").read_text())
-    with httpx.Client(base_url=stack.base, timeout=10) as client:
+    with stack.client(10) as client:
         view = fly(stack, client, mission)
     results = view["results"]
     assert results["controller"] == controller and results["tasks_done"] == 6

@@ -98,7 +98,7 @@ def test_killed_server_vehicles_return_and_land_then_the_mission_resumes(
 ) -> None:
     stack = clocked_stack
     gcs: ClockedStation = stack.gcs  # type: ignore[assignment]
-    with httpx.Client(base_url=stack.base, timeout=30) as client:
+    with stack.client(30) as client:
         stack.wait_ready(client)
         reply = client.post("/missions", json=_mission())
         assert reply.status_code == 201, reply.text
@@ -143,7 +143,7 @@ def test_killed_server_vehicles_return_and_land_then_the_mission_resumes(
 
     restarted = _restart_server(stack)
     try:
-        with httpx.Client(base_url=stack.base, timeout=30) as client:
+        with stack.client(30) as client:
             _until(lambda: client.get("/health").status_code == 200, 120, "the restart", stack)
             assert client.get(f"/missions/{mission_id}").json()["status"] == "interrupted"
             _until(lambda: any(e["kind"] == "found" for e in _events(client, mission_id)), 60,

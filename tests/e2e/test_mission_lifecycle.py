@@ -72,7 +72,7 @@ def no_gcs_failsafe(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
 def test_two_missions_pause_resume_abort_and_a_server_killed_mid_flight(
     no_gcs_failsafe: None, stack: Stack
 ) -> None:
-    with httpx.Client(base_url=stack.base, timeout=30) as client:
+    with stack.client(30) as client:
         stack.wait_ready(client)
         first = client.post("/missions", json=_mission([1, 2], 15.0))
         assert first.status_code == 201, first.text
@@ -116,7 +116,7 @@ def test_two_missions_pause_resume_abort_and_a_server_killed_mid_flight(
         assert _mode(stack, k) == (True, mavlink2.COPTER_MODE_GUIDED), (k, _mode(stack, k))
         assert stack.gcs.altitude(k) > 2.0
     try:
-        with httpx.Client(base_url=stack.base, timeout=30) as client:
+        with stack.client(30) as client:
             _until(lambda: client.get("/health").status_code == 200, 120, "the restart", stack)
             view = client.get(f"/missions/{a}").json()
             assert view["status"] == "interrupted"

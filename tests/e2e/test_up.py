@@ -3,8 +3,9 @@
 Each stop test waits for its moment by a condition (the children's pids on
 stderr, the HTTP API, the ground-station port) and flies a mission that holds
 for minutes of vehicle time, so nothing ends before the signal. What the
-vehicles did is read independently, from a pymavlink listener on the
-ground-station port.
+vehicles did is read from a pymavlink ground station on up's ground-station
+port, which the server's router feeds (the server lands the fleet before it
+exits, so the landing is heard there).
 """
 
 from __future__ import annotations
@@ -106,7 +107,7 @@ class UpRun:
 def _launch(tmp_path: Path, method: str = "hungarian", background: bool = False) -> UpRun:
     mission = tmp_path / "holding.json"
     mission.write_text(json.dumps(HOLDING))
-    gcs = GroundStation(free_port())
+    gcs = GroundStation(free_port(), heartbeat=True)  # the router routes to a GCS it hears
     gcs.start()
     http_port = free_port(socket.SOCK_STREAM)
     cmd = _up_command(tmp_path, gcs.conn.port.getsockname()[1], len(FLEET), http_port)

@@ -51,7 +51,7 @@ EXAMPLE = Path(missions.__file__).parent / "examples" / "waypoints_6x20.json"
 @pytest.mark.slow
 def test_example_waypoint_mission_flown_end_to_end(stack) -> None:
     mission = json.loads(EXAMPLE.read_text())
-    with httpx.Client(base_url=stack.base, timeout=10) as client:
+    with stack.client(10) as client:
         view = fly(stack, client, mission)
         tasks = view["progress"]["tasks"]
         assert len(tasks) == 20 and all(t["status"] == "done" for t in tasks.values())
@@ -78,7 +78,7 @@ HETEROGENEOUS = Path(missions.__file__).parent / "examples" / "heterogeneous_5x5
 def test_heterogeneous_chains_flown_in_order(stack) -> None:
     """Recon -> strike -> assess at shared targets: chains done in order, every vehicle landed."""
     mission = json.loads(HETEROGENEOUS.read_text())
-    with httpx.Client(base_url=stack.base, timeout=10) as client:
+    with stack.client(10) as client:
         view = fly(stack, client, mission)
     tasks = view["progress"]["tasks"]
     assert len(tasks) == 15

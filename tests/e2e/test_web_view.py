@@ -71,7 +71,7 @@ def live_stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Stack]:
     s = Stack(tmp_path_factory.mktemp("web"), vehicles=6, speedup=10.0)
     s.start()
     try:
-        with httpx.Client(base_url=s.base, timeout=10) as client:
+        with s.client(10) as client:
             s.wait_ready(client)
         yield s
     finally:
@@ -205,7 +205,7 @@ def test_map_frame_time_at_50_vehicles_500_waypoints(
 
 
 def test_example_mission_flown_from_the_page(browser: Any, live_stack: Stack, shots: Path) -> None:
-    open_page(browser, live_stack.http_port)
+    open_page(browser, live_stack.http_port, f"#token={live_stack.token}")
     wait(browser, lambda d: len(markers(d)) == 6, 20, "six vehicle markers")
     assert texts(browser, "#fleet tbody tr", "data-id") == [str(k) for k in range(1, 7)]
     assert text(browser, "link-state") == "live"
@@ -247,8 +247,8 @@ def test_example_mission_flown_from_the_page(browser: Any, live_stack: Stack, sh
 
 
 def test_rejected_submission_shows_the_servers_error(browser: Any, live_stack: Stack) -> None:
-    open_page(browser, live_stack.http_port)
-    with httpx.Client(base_url=live_stack.base, timeout=10) as client:
+    open_page(browser, live_stack.http_port, f"#token={live_stack.token}")
+    with live_stack.client(10) as client:
         stored = len(client.get("/missions").json())
         mission = json.loads(EXAMPLE.read_text())
         mission["vehicles"][2]["cruise_speed_mps"] = -1

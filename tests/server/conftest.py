@@ -5,7 +5,9 @@ from __future__ import annotations
 import socket
 import time
 from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
+from typing import Any
 
 import pytest
 from fastapi.testclient import TestClient
@@ -26,14 +28,26 @@ def settings(tmp_path: Path) -> Settings:
     return Settings(
         mavlink=[f"udpin:127.0.0.1:{free_udp_port()}"],
         data_dir=tmp_path,
-        vehicle_timeout_s=2.0,
+        # The server's default: at 2 s, a fake vehicle's thread starved on a busy machine
+        # while the planning pool started was taken for lost before it took off.
+        vehicle_timeout_s=5.0,
         command_timeout_s=0.5,
     )
 
 
+@contextmanager
+def open_client(settings: Settings, **kwargs: Any) -> Iterator[TestClient]:
+    """The app of ``settings`` in a TestClient that sends its API token (required by default)."""
+    with TestClient(create_app(settings), **kwargs) as c:
+        token = c.app.state.token  # type: ignore[attr-defined]
+        if token is not None:
+            c.headers["Authorization"] = f"Bearer {token}"
+        yield c
+
+
 @pytest.fixture
 def client(settings: Settings) -> Iterator[TestClient]:
-    with TestClient(create_app(settings)) as c:
+    with open_client(settings) as c:
         yield c
 
 

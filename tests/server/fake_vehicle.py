@@ -8,7 +8,9 @@ seconds of wall time, ``foreign_acks`` first answers every command as if to
 another peer (ACCEPTED, addressed to a ground station), ``silent_after_land`` goes
 silent once it has acknowledged a LAND (a vehicle lost after its last task),
 ``params`` holds the few parameters it answers PARAM_REQUEST_READ / PARAM_SET for
-(ArduCopter's failsafe defaults; ``param_sets`` records each set). Like ArduCopter, a
+(ArduCopter's failsafe defaults; ``param_sets`` records each set). Like the SITL, it
+sends to the server and to every other address that has sent it a packet (a few at
+most: a ground-station router's socket). Like ArduCopter, a
 take-off when not on the ground is TEMPORARILY_REJECTED, and every ACK is
 addressed to the system and component that sent the command.
 """
@@ -26,6 +28,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 GUIDED = mavlink2.COPTER_MODE_GUIDED
 LOITER = mavlink2.COPTER_MODE_LOITER
 LAND = mavlink2.COPTER_MODE_LAND
+MAX_PEERS = 4
 
 
 class FakeVehicle(threading.Thread):
@@ -70,6 +73,8 @@ class FakeVehicle(threading.Thread):
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", 0))
         self.sock.setblocking(False)
+        self.peers: list[tuple[str, int]] = []
+        """Addresses other than the server's that sent it a packet (at most MAX_PEERS)."""
         self._halt = threading.Event()
 
     def stop(self) -> None:
@@ -103,8 +108,10 @@ class FakeVehicle(threading.Thread):
     def _send(self, msg: mavlink2.MAVLink_message) -> None:
         if self.silent or self.rng.random() < self.drop_share:
             return
-        self.sock.sendto(msg.pack(self.mav), self.server)
+        buf = msg.pack(self.mav)
         self.mav.seq = (self.mav.seq + 1) % 256
+        for peer in (self.server, *self.peers):
+            self.sock.sendto(buf, peer)
 
     def _heartbeat(self) -> None:
         base = mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (
@@ -130,9 +137,11 @@ class FakeVehicle(threading.Thread):
     def _poll(self) -> bool:
         """Handle one datagram if one is waiting; False when none is."""
         try:
-            data, _ = self.sock.recvfrom(4096)
+            data, addr = self.sock.recvfrom(4096)
         except (BlockingIOError, TimeoutError, OSError):
             return False
+        if addr != self.server and addr not in self.peers and len(self.peers) < MAX_PEERS:
+            self.peers.append(addr)
         for msg in self.parser.parse_buffer(data) or []:
             kind = msg.get_type()
             self.received.append(kind)

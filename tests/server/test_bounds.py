@@ -10,10 +10,9 @@ import httpx
 import pytest
 from fastapi.testclient import TestClient
 
-from server.app import create_app
 from server.planning import PlanningPool
 from server.settings import Settings
-from tests.server.conftest import free_udp_port, wait_until
+from tests.server.conftest import free_udp_port, open_client, wait_until
 from tests.server.test_plans_api import _with_positions
 
 
@@ -60,7 +59,7 @@ def test_a_long_plan_request_gets_the_server_budget(tmp_path: Path) -> None:
     settings = Settings(
         mavlink=[f"udpin:127.0.0.1:{free_udp_port()}"], data_dir=tmp_path, plan_time_limit_s=1.0
     )
-    with TestClient(create_app(settings)) as client:
+    with open_client(settings) as client:
         reply = client.post(
             "/api/v1/plans",
             params={"method": "lns", "time_limit_s": 100000},
@@ -81,7 +80,7 @@ def test_plans_beyond_the_pool_and_its_queue_get_429(tmp_path: Path) -> None:
         plan_time_limit_s=3.0,
     )
     mission = _with_positions("heterogeneous_5x5.json")
-    with TestClient(create_app(settings)) as client:
+    with open_client(settings) as client:
         first: list[httpx.Response] = []
         worker = threading.Thread(
             target=lambda: first.append(

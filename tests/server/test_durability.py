@@ -9,18 +9,16 @@ import time
 from pathlib import Path
 
 import pytest
-from fastapi.testclient import TestClient
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 from sqlalchemy import text
 
-from server.app import create_app
 from server.mavlink import link as link_module
 from server.mavlink.link import MavlinkLink
 from server.mavlink.tlog import TlogWriter
 from server.settings import Settings
 from server.storage import SCHEMA_VERSION, SchemaError, SchemaRow, Store
 from server.writer import StoreWriter
-from tests.server.conftest import free_udp_port
+from tests.server.conftest import free_udp_port, open_client
 from tests.server.test_plans_api import _with_positions
 
 
@@ -114,7 +112,7 @@ def test_oversized_bodies_and_missions_are_refused_and_nothing_is_stored(tmp_pat
         max_vehicles=3,
     )
     mission = _with_positions("heterogeneous_5x5.json")
-    with TestClient(create_app(settings)) as client:
+    with open_client(settings) as client:
         padded = {**mission, "name": "x" * 100}
         big = client.post("/api/v1/missions", content=b" " * 5000 + str(padded).encode())
         assert big.status_code == 413, big.text

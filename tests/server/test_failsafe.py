@@ -11,9 +11,8 @@ from pathlib import Path
 
 from fastapi.testclient import TestClient
 
-from server.app import create_app
 from server.settings import Settings
-from tests.server.conftest import wait_until
+from tests.server.conftest import open_client, wait_until
 from tests.server.test_executor_faults import _finish
 from tests.server.test_missions_api import _connected, _mission
 
@@ -45,7 +44,7 @@ def test_failsafe_armed_before_flight_and_restored_after(client: TestClient, fle
 def test_failsafe_off_leaves_the_parameters_alone(settings: Settings, fleet) -> None:
     settings.gcs_failsafe = False
     vehicles = fleet(2)
-    with TestClient(create_app(settings)) as client:
+    with open_client(settings) as client:
         _connected(client, 2)
         reply = client.post("/api/v1/missions", json=_mission())
         assert _finish(client, reply.json()["id"])["status"] == "completed"
@@ -74,7 +73,7 @@ def test_interrupted_mission_found_then_resumed_with_no_task_done_twice(
     # so both are on their way (not landing) when the server stops after the first task.
     waypoints = [[10.0, 10.0, 5.0], [-10.0, 10.0, 5.0], [-60.0, 60.0, 5.0], [60.0, 60.0, 5.0],
                  [-60.0, 70.0, 5.0]]  # fmt: skip
-    with TestClient(create_app(settings)) as client:
+    with open_client(settings) as client:
         _connected(client, 2)
         reply = client.post("/api/v1/missions", params={"method": "sequential"},
                             json=_mission(waypoints=waypoints))  # fmt: skip
@@ -87,7 +86,7 @@ def test_interrupted_mission_found_then_resumed_with_no_task_done_twice(
 
         wait_until(one_done_both_flying, 30, "a task done, both vehicles flying")
     assert all(v.armed for v in vehicles), "held in the air"
-    with TestClient(create_app(settings)) as client:
+    with open_client(settings) as client:
         assert client.get(f"/api/v1/missions/{mission_id}").json()["status"] == "interrupted"
         wait_until(
             lambda: any(e["kind"] == "found" for e in _events(client, mission_id)), 15, "found"
@@ -112,13 +111,13 @@ def test_interrupted_mission_found_then_resumed_with_no_task_done_twice(
 def test_resume_refused_when_a_vehicle_is_missing(settings: Settings, fleet) -> None:
     settings.shutdown_action = "hold"
     vehicles = fleet(2)
-    with TestClient(create_app(settings)) as client:
+    with open_client(settings) as client:
         _connected(client, 2)
         reply = client.post("/api/v1/missions", json=_mission(hold_s=20.0))
         mission_id = reply.json()["id"]
         wait_until(lambda: all(v.armed for v in vehicles), 20, "both armed")
     vehicles[1].silent = True
-    with TestClient(create_app(settings)) as client:
+    with open_client(settings) as client:
         _connected(client, 1)
         reply = client.post(f"/api/v1/missions/{mission_id}/resume")
         assert reply.status_code == 409

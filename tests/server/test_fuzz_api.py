@@ -1,7 +1,8 @@
 """Property-based fuzzing of the API against its own OpenAPI schema: no request gets a 5xx.
 
 Schemathesis generates requests from ``/openapi.json``, valid and invalid ones,
-for every operation; they go to a live app (lifespan running, no vehicles), so
+for every operation, with the API token (test_auth checks the door itself);
+they go to a live app (lifespan running, no vehicles), so
 planning runs in its worker pool and submissions meet the empty fleet. A 503
 is the server's word that it cannot serve now (it is never expected here, and
 fails the test like any other 5xx).
@@ -26,13 +27,13 @@ SKIP = {"/api/v1/live"}
 
 @pytest.fixture(scope="module")
 def live_client(tmp_path_factory: pytest.TempPathFactory) -> Iterator[TestClient]:
-    from tests.server.conftest import free_udp_port
+    from tests.server.conftest import free_udp_port, open_client
 
     tmp = tmp_path_factory.mktemp("fuzz")
     app_settings = Settings(
         mavlink=[f"udpin:127.0.0.1:{free_udp_port()}"], data_dir=tmp, plan_time_limit_s=0.5
     )
-    with TestClient(create_app(app_settings), raise_server_exceptions=False) as client:
+    with open_client(app_settings, raise_server_exceptions=False) as client:
         yield client
 
 
@@ -55,7 +56,10 @@ def test_no_request_gets_a_server_error(case: Any, live_client: TestClient) -> N
         kwargs["method"],
         kwargs["url"],
         params=kwargs.get("params"),
-        headers=kwargs.get("headers"),
+        headers={  # with the API token, so that the requests get past the door
+            **(kwargs.get("headers") or {}),
+            "Authorization": live_client.headers["Authorization"],
+        },
         timeout=30,
         **body,
     )

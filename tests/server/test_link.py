@@ -9,7 +9,7 @@ from fastapi.testclient import TestClient
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from server.mavlink.link import Endpoint
-from tests.server.conftest import wait_until
+from tests.server.conftest import open_client, wait_until
 
 
 def test_connection_strings() -> None:
@@ -43,9 +43,7 @@ def test_garbage_and_gcs_heartbeats_do_not_break_discovery(
 def test_tlog_replays_with_pymavlink(settings, fleet) -> None:
     from pymavlink import mavutil
 
-    from server.app import create_app
-
-    with TestClient(create_app(settings)) as client:
+    with open_client(settings) as client:
         fleet(1)
         wait_until(lambda: len(client.get("/api/v1/vehicles").json()) == 1, 10, "vehicle 1")
         wait_until(

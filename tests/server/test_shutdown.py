@@ -4,9 +4,8 @@ from __future__ import annotations
 
 from fastapi.testclient import TestClient
 
-from server.app import create_app
 from server.settings import Settings
-from tests.server.conftest import wait_until
+from tests.server.conftest import open_client, wait_until
 from tests.server.fake_vehicle import LAND
 from tests.server.test_missions_api import _connected, _mission
 
@@ -20,7 +19,7 @@ def _start_holding(client: TestClient) -> int:
 
 
 def test_shutdown_lands_every_vehicle_in_the_air(settings: Settings, fleet) -> None:
-    with TestClient(create_app(settings)) as client:
+    with open_client(settings) as client:
         vehicles = fleet(2)
         _connected(client, 2)
         mission_id = _start_holding(client)
@@ -28,7 +27,7 @@ def test_shutdown_lands_every_vehicle_in_the_air(settings: Settings, fleet) -> N
     # The app's lifespan has ended: its shutdown waited for the landings.
     for v in vehicles:
         assert (v.mode, v.armed, v.phase) == (LAND, False, "ground"), v.sysid
-    with TestClient(create_app(settings)) as client:
+    with open_client(settings) as client:
         view = client.get(f"/api/v1/missions/{mission_id}").json()
     assert view["status"] == "interrupted"
     assert {p["phase"] for p in view["progress"]["vehicles"].values()} == {"landed"}
@@ -36,7 +35,7 @@ def test_shutdown_lands_every_vehicle_in_the_air(settings: Settings, fleet) -> N
 
 def test_a_stop_signal_refuses_new_missions_and_lands_at_once(settings: Settings, fleet) -> None:
     """What ``swarmlink serve`` does on a signal, before uvicorn's graceful wait."""
-    with TestClient(create_app(settings)) as client:
+    with open_client(settings) as client:
         vehicles = fleet(2)
         _connected(client, 2)
         _start_holding(client)

@@ -1,8 +1,16 @@
 // The page's only door to the server: the public REST API and its event streams.
 // A 401 asks for the API token, which is kept in this tab's session storage only.
+// A link ending in #token=... (as `swarmlink up` prints it) hands the page its token:
+// it is stored and taken out of the address bar at once.
 
 export const API = "api/v1";
 const TOKEN_KEY = "swarmlink.token";
+
+const given = new URLSearchParams(location.hash.slice(1)).get("token");
+if (given) {
+  sessionStorage.setItem(TOKEN_KEY, given.trim());
+  history.replaceState(null, "", location.pathname + location.search);
+}
 
 function headers(extra = {}) {
   const token = sessionStorage.getItem(TOKEN_KEY);
