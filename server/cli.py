@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING
 if TYPE_CHECKING:
     from fastapi import FastAPI
 
+from policies import CONTROLLER_HELP, CONTROLLERS
 from server.logs import setup_logging
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
@@ -74,8 +75,8 @@ def _add_serve(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     p.add_argument("--database-url", help="SQLAlchemy URL instead of the SQLite file")
     p.add_argument(
         "--controller",
-        choices=("ppo", "orca", "guidance"),
-        help="setpoint controller (default orca; ppo: the shipped learned policy)",
+        choices=CONTROLLERS,
+        help=f"setpoint controller (default {CONTROLLERS[0]}): {CONTROLLER_HELP}",
     )
     p.add_argument(
         "--near-miss",

@@ -13,6 +13,8 @@ from typing import Any, Literal
 from pydantic import Field, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
+from policies import CONTROLLER_HELP, CONTROLLERS
+
 
 class Settings(BaseSettings):
     """Server configuration (see ``swarmlink.sample.toml`` for every key)."""
@@ -100,6 +102,13 @@ class Settings(BaseSettings):
         "they are, plans run in a thread.",
     )
     plan_workers: int = Field(2, ge=1, le=64, description="Planning worker processes.")
+    plan_nice: int = Field(
+        10,
+        ge=0,
+        le=19,
+        description="How many nice steps below the server the planning workers run: busy "
+        "planners never take the CPU from the control tick and the HTTP API.",
+    )
     plan_queue: int = Field(
         4, ge=0, description="Plan requests that may wait for a worker; beyond it, 429."
     )
@@ -145,9 +154,8 @@ class Settings(BaseSettings):
         "hungarian", description="Allocator used when a mission names none."
     )
     controller: str = Field(
-        "orca",
-        description="Setpoint controller: 'orca' (reciprocal avoidance), 'ppo' (the shipped "
-        "learned policy, not yet as safe as orca), 'guidance' (no avoidance).",
+        CONTROLLERS[0],
+        description=f"Setpoint controller: {CONTROLLER_HELP}.",
     )
     near_miss_m: float = Field(
         1.5,
@@ -194,8 +202,6 @@ class Settings(BaseSettings):
     @field_validator("controller")
     @classmethod
     def _known_controller(cls, value: str) -> str:
-        from policies import CONTROLLERS
-
         if value not in CONTROLLERS:
             raise ValueError(f"unknown controller {value!r}; known: {', '.join(CONTROLLERS)}")
         return value

@@ -35,6 +35,7 @@ from tqdm import tqdm
 
 import missions
 from missions.model import Mission
+from policies import CONTROLLER_HELP, CONTROLLERS
 from policies.base import NEAR_MISS_M
 
 log = logging.getLogger(__name__)
@@ -132,11 +133,9 @@ def add_up(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--method", default="hungarian", help="allocator (see `swarmlink allocators`)")
     p.add_argument(
         "--controller",
-        choices=("ppo", "orca", "guidance"),
-        default="orca",
-        help="setpoint controller: orca = guidance corrected by reciprocal velocity "
-        "obstacles, ppo = the shipped learned policy (keeps vehicles apart less well than "
-        "orca so far; see benchmarks/controller), guidance = straight lines",
+        choices=CONTROLLERS,
+        default=CONTROLLERS[0],
+        help=f"setpoint controller: {CONTROLLER_HELP}",
     )
     p.add_argument("--seed", type=int, default=0, help="allocator seed")
     p.add_argument("--model", choices=("quad", "nano"), default="quad", help="vehicle model")
