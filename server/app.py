@@ -79,8 +79,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             settings.command_wait_max_s,
         )
         planner = PlanningPool(
-            settings.plan_workers, settings.plan_queue, settings.plan_time_limit_s
-        )
+            settings.plan_workers, settings.plan_queue, settings.plan_time_limit_s,
+            settings.plan_nice,
+        )  # fmt: skip
         make_controller(settings.controller, settings.near_miss_m)  # a bad one fails at start
         if not await planner.started(settings.plan_start_wait_s):
             log.warning("planning workers not ready yet; the first plans will wait for them")

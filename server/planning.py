@@ -10,7 +10,10 @@ worker still running ``PLAN_GRACE_S`` past it is stopped), and at most
 shutdown the workers are stopped, whatever they are planning. Until the workers
 have started (seconds after start-up on a loaded machine, while the fork server
 imports the allocators) a plan runs in a thread instead, under the same cap, so
-a server answers its first submission at once.
+a server answers its first submission at once. The workers run ``nice`` steps
+below the server (``plan_nice``): on a machine with fewer cores than busy
+planners, the control tick and the HTTP API get the CPU first, and a plan,
+being anytime, returns its best within its budget.
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ import asyncio
 import logging
 import math
 import multiprocessing
+import os
 import time
 from concurrent.futures import CancelledError as FutureCancelled
 from concurrent.futures import Future
@@ -54,14 +58,29 @@ def _warm(hold_s: float) -> None:
     time.sleep(hold_s)
 
 
+def _lower_priority(increment: int) -> None:
+    """Worker initializer: run ``increment`` nice steps below the server."""
+    os.nice(increment)
+
+
+def niceness() -> int:
+    """The calling process's nice value (a worker's, when scheduled on the pool)."""
+    return os.nice(0)
+
+
 class PlanningPool:
     """A bounded process pool for allocators, with a cap on every plan's wall time."""
 
-    def __init__(self, workers: int, queue: int, time_limit_s: float) -> None:
+    def __init__(self, workers: int, queue: int, time_limit_s: float, nice: int = 0) -> None:
         self.workers, self.queue = workers, queue
         self.time_limit_s = time_limit_s
         self.in_hand = 0
-        self._pool = ProcessPool(max_workers=workers, context=multiprocessing.get_context("spawn"))
+        self._pool = ProcessPool(
+            max_workers=workers,
+            context=multiprocessing.get_context("spawn"),
+            initializer=_lower_priority,
+            initargs=(nice,),
+        )
         self._warm = [self._pool.schedule(_warm, args=(WARM_HOLD_S,)) for _ in range(workers)]
         self._closed = False
         self._futures: set[Future[Plan]] = set()

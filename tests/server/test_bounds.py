@@ -10,7 +10,7 @@ import httpx
 import pytest
 from fastapi.testclient import TestClient
 
-from server.planning import PlanningPool
+from server.planning import PlanningPool, niceness
 from server.settings import Settings
 from tests.server.conftest import free_udp_port, open_client, wait_until
 from tests.server.test_plans_api import _with_positions
@@ -95,3 +95,13 @@ def test_plans_beyond_the_pool_and_its_queue_get_429(tmp_path: Path) -> None:
     assert second.status_code == 429, second.text
     assert "Retry-After" in second.headers
     assert first and first[0].status_code == 200, first
+
+
+def test_planning_workers_run_below_the_server() -> None:
+    """Busy planners must not take the CPU from the control tick and the HTTP API."""
+    pool = PlanningPool(1, 0, 2.0, nice=5)
+    try:
+        worker = pool._pool.schedule(niceness).result(timeout=60)
+        assert worker == min(19, niceness() + 5)
+    finally:
+        pool.close()
