@@ -145,6 +145,9 @@ class BatchAutopilot:
         """Held headings [rad]; NaN: take the current heading at the next update."""
         self._v_prev = np.zeros((3, n))
         self._has_prev = np.zeros(n, dtype=bool)
+        self._all_prev = False
+        """Every vehicle has a previous command (no reset since the last update): the
+        per-vehicle selections in between can be skipped."""
         self._a_ff = np.zeros((3, n))
         self._limits_of: TargetArrays | None = None
         """The targets `_pos_accel_n` and friends were derived from (repacked on change)."""
@@ -152,6 +155,7 @@ class BatchAutopilot:
         self._slewed = False
         self._slew_step = np.zeros(n)
         self._slew_limited = np.zeros(n, dtype=bool)
+        self._slew_all = False
         self._taper = min(1.0, dt / SLEW_TAPER_S)
 
     def reset(self, index: int | np.ndarray | slice, yaw: float | None = None) -> None:
@@ -159,6 +163,7 @@ class BatchAutopilot:
         self.integ[:, index] = 0.0
         self.yaw_sp[index] = math.nan if yaw is None else yaw
         self._has_prev[index] = False
+        self._all_prev = False
         self._a_ff[:, index] = 0.0
 
     def update(self, s: np.ndarray, t: TargetArrays) -> np.ndarray:
@@ -185,6 +190,7 @@ class BatchAutopilot:
         self._slew_step = t.max_accel_xy * self.dt
         self._slew_limited = np.isfinite(self._slew_step)
         self._slewed = bool(self._slew_limited.any())
+        self._slew_all = bool(self._slew_limited.all()) and self._taper < 1.0
 
     def _velocity_command(self, s: np.ndarray, t: TargetArrays) -> np.ndarray:
         lim = self.model.limits
@@ -209,10 +215,14 @@ class BatchAutopilot:
 
     def _slew_xy(self, s: np.ndarray, v: np.ndarray) -> None:
         """`Autopilot._slew_xy` in place on the (3, N) velocity commands."""
-        prev = np.where(self._has_prev, self._v_prev[0:2], s[3:5])
+        prev = self._v_prev[0:2] if self._all_prev else np.where(
+            self._has_prev, self._v_prev[0:2], s[3:5])  # fmt: skip
         d = v[0:2] - prev
         k = np.minimum(self._slew_step / np.maximum(np.hypot(d[0], d[1]), _TINY), self._taper)
-        v[0:2] = np.where(self._slew_limited & (k < 1.0), prev + d * k, v[0:2])
+        if self._slew_all:  # every k < 1: each vehicle takes its limited step
+            v[0:2] = prev + d * k
+        else:
+            v[0:2] = np.where(self._slew_limited & (k < 1.0), prev + d * k, v[0:2])
 
     def _acceleration_command(self, s: np.ndarray, v: np.ndarray) -> np.ndarray:
         m, g, lim = self.model, self.model.gains, self.model.limits
@@ -235,9 +245,10 @@ class BatchAutopilot:
         """Low-passed derivative of the velocity command [m/s^2; ENU]."""
         a = self._a_ff
         moved = a + self._ff_gain * ((v - self._v_prev) * (1.0 / self.dt) - a)
-        self._a_ff = np.where(self._has_prev, moved, a)
+        self._a_ff = moved if self._all_prev else np.where(self._has_prev, moved, a)
         self._v_prev = v.copy()
         self._has_prev[:] = True
+        self._all_prev = True
         return self._a_ff
 
     def _attitude_and_rates(

@@ -70,9 +70,10 @@ class SimVehicle:
         The first half of `control_step`, for a fleet that runs every vehicle's
         autopilot in one batch (`sitl.batch_autopilot`) between `plan` and `command`.
         """
-        contact = self.world.take_contact(self.index)
-        if contact is not None:
-            self.copter.contact(contact)
+        if self.world.contacts:  # almost always empty: no call per vehicle
+            contact = self.world.take_contact(self.index)
+            if contact is not None:
+                self.copter.contact(contact)
         target = self.copter.update(self.state, now, self.control_dt)
         if target is None:
             self._engaged = False

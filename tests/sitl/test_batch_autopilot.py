@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import random
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -72,3 +73,18 @@ def test_saturated_mixer_gives_up_yaw_first() -> None:
     got = batch.update(state_matrix([s, s]), TargetArrays.from_targets([t, t]))
     np.testing.assert_allclose(got[:, 0], ap.update(s, t), rtol=1e-9)
     assert got.max() <= model.max_rpm + 1e-6 and got.min() >= model.idle_rpm - 1e-6
+
+
+def test_batch_equals_per_vehicle_when_every_vehicle_is_accel_limited() -> None:
+    rng, accel_rng = random.Random(3), random.Random(4)
+    n, dt = 12, 1.0 / 240.0
+    scalar = [Autopilot(MODELS["quad"], dt) for _ in range(n)]
+    batch = BatchAutopilot(MODELS["quad"], n, dt)
+    targets = [replace(random_target(rng, accel_rng), max_accel_xy=accel_rng.uniform(0.5, 5))
+               for _ in range(n)]  # fmt: skip
+    packed = TargetArrays.from_targets(targets)  # the same arrays every step, as a fleet's
+    for _ in range(10):
+        states = [random_state(rng) for _ in range(n)]
+        rows = [ap.update(s, t) for ap, s, t in zip(scalar, states, targets, strict=True)]
+        got = batch.update(state_matrix(states), packed)
+        np.testing.assert_allclose(got, np.array(rows).T, rtol=1e-9, atol=1e-6)
