@@ -15,7 +15,6 @@ from pydantic import BaseModel, ValidationError
 from missions.model import Mission, Target
 from server.api.deps import READ, WRITE, MissionId, ServiceDep
 from server.errors import SubmissionError
-from server.execution.lifecycle import ACTIVE
 
 router = APIRouter(prefix="/missions", tags=["missions"])
 
@@ -151,8 +150,12 @@ async def mission_events(
         raise HTTPException(404, detail=f"no mission {mission_id}")
 
     async def stream() -> AsyncIterator[str]:
+        """Until the mission has left memory, which it does only once the writer has stored
+        its last events: judged before each read, so the read after it gets them all (its
+        state turns final before its final event is written)."""
         last = 0
         while True:
+            stored = service.live.get(mission_id) is None
             for event in await asyncio.to_thread(service.store.events, mission_id, last):
                 last = event.id
                 yield (
@@ -169,8 +172,7 @@ async def mission_events(
                     )
                     + "\n\n"
                 )
-            live = service.live.get(mission_id)
-            if not follow or live is None or live.status not in ACTIVE:
+            if not follow or stored:
                 return
             await asyncio.sleep(0.5)
 

@@ -205,7 +205,8 @@ def test_map_frame_time_at_50_vehicles_500_waypoints(
 
 
 def test_example_mission_flown_from_the_page(browser: Any, live_stack: Stack, shots: Path) -> None:
-    open_page(browser, live_stack.http_port, f"#token={live_stack.token}")
+    open_page(browser, live_stack.http_port, f"#token={live_stack.token}")  # as up prints it
+    assert "token" not in browser.current_url, "the token is taken out of the address bar"
     wait(browser, lambda d: len(markers(d)) == 6, 20, "six vehicle markers")
     assert texts(browser, "#fleet tbody tr", "data-id") == [str(k) for k in range(1, 7)]
     assert text(browser, "link-state") == "live"

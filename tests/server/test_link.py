@@ -57,3 +57,19 @@ def test_tlog_replays_with_pymavlink(settings, fleet) -> None:
     while (msg := replay.recv_match()) is not None:
         kinds.add((msg.get_type(), msg.get_srcSystem()))
     assert {("HEARTBEAT", 1), ("LOCAL_POSITION_NED", 1)} <= kinds
+
+
+def test_a_truncated_packet_does_not_swallow_the_next_datagram(
+    client: TestClient, settings
+) -> None:
+    """A UDP datagram holds whole packets: bytes cut off at its end are dropped, not kept."""
+    port = int(settings.mavlink[0].rsplit(":", 1)[1])
+    mav = mavlink2.MAVLink(None, srcSystem=7, srcComponent=1)
+    beat = mav.heartbeat_encode(
+        mavlink2.MAV_TYPE_QUADROTOR, mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 0, 4
+    ).pack(mav)
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.sendto(beat[: len(beat) // 2], ("127.0.0.1", port))  # half a packet
+        s.sendto(beat, ("127.0.0.1", port))  # then a whole one, from the same address
+        wait_until(lambda: 7 in client.app.state.registry.vehicles, 5, "vehicle 7")  # type: ignore[attr-defined]
+    assert client.app.state.link.stats["rejected"] >= 1  # type: ignore[attr-defined]
