@@ -154,9 +154,20 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     return app
 
 
+HEARTBEAT_PERIOD_S = 0.25
+"""How often the server heartbeats its vehicles [s, wall]. Four times a second: a vehicle's
+failsafe timeout is written in its own seconds, scaled by its clock rate as measured when it
+was set; a fleet that ran behind its speed-up then (a loaded machine) and catches up later
+sees the timeout shrink in wall time, and a once-a-second heartbeat would miss it."""
+GCS_HEARTBEAT_EVERY = 4
+"""The router's heartbeats to ground stations go out every this many (once a second)."""
+
+
 async def _heartbeats(commander: Commander, router: GroundStationRouter | None) -> None:
+    beats = 0
     while True:
         commander.heartbeat()
-        if router is not None:
+        if router is not None and beats % GCS_HEARTBEAT_EVERY == 0:
             router.heartbeat()
-        await asyncio.sleep(1.0)
+        beats += 1
+        await asyncio.sleep(HEARTBEAT_PERIOD_S)

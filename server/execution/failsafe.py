@@ -11,7 +11,7 @@ crash) and written back when the server releases the vehicle.
 The timeout is configured in wall seconds and written in the vehicle's seconds:
 a simulator running at ``--speedup`` k counts k of its seconds per wall second,
 so it gets k times the value (within ArduCopter's 2-120 s), and the server's
-once-a-second heartbeat stays well inside it. A real vehicle's clock runs at 1.
+heartbeat, four times a second, stays well inside it. A real vehicle's clock runs at 1.
 """
 
 from __future__ import annotations

@@ -107,9 +107,11 @@ class Stack:
 
     The server requires its API token (the default): the harness writes one into the
     data directory, owner-only, before the server starts (the server reads a stored
-    token), and :meth:`client` sends it. With ``router`` the ground station is served
-    by the server's ground-station router (the vehicles do not send to it directly);
-    ``signing_key`` / ``server_key`` give the SITL's and the server's signing keys.
+    token), and :meth:`client` sends it. The vehicles keep their parameters in the
+    data directory too, so a test never starts with what another left on them (say, a
+    ground-station failsafe a killed server armed). With ``router`` the ground station
+    is served by the server's ground-station router (the vehicles do not send to it
+    directly); ``signing_key`` / ``server_key`` give the SITL's and the server's keys.
     """
 
     def __init__(
@@ -158,7 +160,8 @@ class Stack:
         self._spawn("server", self.server_command())
         sitl = [sys.executable, "-m", "sitl", "-n", str(self.vehicles), "--speedup",
                 str(self.speedup), "--base-port", str(self.base_port),
-                "--out", f"127.0.0.1:{self.mavlink_port}"]  # fmt: skip
+                "--out", f"127.0.0.1:{self.mavlink_port}",
+                "--data-dir", str(self.tmp / "sitl")]  # fmt: skip
         sitl += ["--no-gcs"] if self.router else ["--out", f"127.0.0.1:{self.gcs_port}"]
         if self.signing_key:
             sitl += ["--signing-key", self.signing_key]
