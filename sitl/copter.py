@@ -40,6 +40,10 @@ BOOT_S = 1.0
 """Sim time the vehicle spends initialising; arming is refused until then [s]."""
 TAKEOFF_MODES = frozenset({Mode.GUIDED, Mode.LOITER, Mode.POSHOLD, Mode.ALT_HOLD})
 """Modes with a MAVLink take-off (ArduCopter's `has_user_takeoff`)."""
+FAILSAFE_PERIOD_S = 0.05
+"""The failsafe checks run at 20 Hz of sim time, not every control step: ArduCopter runs its
+GCS and fence checks at 3 Hz and its battery check at 10 Hz, and at 240 Hz the checks were
+over half of the state machine's time."""
 LANDING_MODES = frozenset({Mode.LAND, Mode.RTL, Mode.SMART_RTL, Mode.AUTO})
 """Modes whose landing detector disarms at touch-down."""
 CRASH_TILT_RAD = math.radians(60.0)
@@ -103,6 +107,9 @@ class Copter:
         self._ground_since = 0.0
         self._tilted_since: float | None = None
         self._now = 0.0
+        self._failsafe_at = 0.0
+        self.failsafe_period_s = FAILSAFE_PERIOD_S
+        """Sim seconds between failsafe checks (0: every control step)."""
 
     # --- reports -------------------------------------------------------------------
 
@@ -270,7 +277,8 @@ class Copter:
         self._now, self.state = now, s
         self._update_landed(s, now)
         self._check_crash(s, now)
-        if self.failsafe is not None:
+        if self.failsafe is not None and now >= self._failsafe_at:
+            self._failsafe_at = now + self.failsafe_period_s
             self.failsafe.update(self, now)
         if not self.armed:
             return None
