@@ -15,7 +15,7 @@ import pytest
 
 import missions
 from tests.e2e.conftest import Stack
-from tests.e2e.test_waypoint_mission import fly
+from tests.e2e.test_waypoint_mission import fly, fly_to_the_end
 
 EXAMPLES = Path(missions.__file__).parent / "examples"
 BOX_SIDE_M = 0.4
@@ -65,21 +65,30 @@ delay of the server process was a 0.5 m error and one pair came inside 1.5 m."""
 @pytest.mark.parametrize("stack", [(6, CROSSING_SPEEDUP)], indirect=True)
 @pytest.mark.parametrize("controller", ["orca", "guidance", "ppo"], indirect=True)
 def test_crossing_paths(controller: str, stack: Stack) -> None:
-    """Every controller finishes the crossing; ORCA keeps the vehicles apart, guidance does not.
+    """ORCA and the policy finish the crossing; guidance flies vehicles into each other.
 
-    The shipped PPO policy is held to finishing without a collision (it has crossed
-    with none closer than 1.56 m, just outside the near-miss distance).
+    ORCA keeps the vehicles apart. The shipped PPO policy is held to finishing without
+    a collision (it has crossed with none closer than 1.56 m, just outside the near-miss
+    distance). Without avoidance the paths meet: vehicles that touch are crashed by the
+    SITL (disarmed), and the server reports them lost and the mission failed.
     """
     mission = json.loads((EXAMPLES / "crossing_6.json").read_text())
     with stack.client(10) as client:
-        view = fly(stack, client, mission)
+        view = fly_to_the_end(stack, client, mission)
     results = view["results"]
-    assert results["controller"] == controller and results["tasks_done"] == 6
+    assert results["controller"] == controller, results
+    if controller == "guidance":
+        assert results["near_misses"] > 0, results
+        lost = {k: v["detail"] for k, v in view["progress"]["vehicles"].items()
+                if v["phase"] == "lost"}  # fmt: skip
+        if view["status"] != "completed":
+            assert view["status"] == "failed" and lost, (view["progress"], stack.logs())
+            assert results["tasks_done"] < 6
+        return
+    assert view["status"] == "completed", (view["progress"], stack.logs())
+    assert results["tasks_done"] == 6
     if controller == "orca":
         assert results["near_misses"] == 0, results
         assert results["min_separation_m"] >= results["near_miss_m"], results
-    elif controller == "guidance":
-        # The yardstick: without avoidance these paths do meet.
-        assert results["near_misses"] > 0, results
     else:
         assert results["min_separation_m"] > BOX_SIDE_M, results

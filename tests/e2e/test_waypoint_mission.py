@@ -14,8 +14,8 @@ import missions
 from tests.e2e.conftest import Stack
 
 
-def fly(stack: Stack, client: httpx.Client, mission: dict[str, Any]) -> dict[str, Any]:
-    """Submit ``mission`` once the fleet is up; wait (bounded) until it completes."""
+def fly_to_the_end(stack: Stack, client: httpx.Client, mission: dict[str, Any]) -> dict[str, Any]:
+    """Submit ``mission`` once the fleet is up; its view once it has ended (bounded wait)."""
     stack.wait_ready(client)
     reply = client.post("/missions", json=mission)
     assert reply.status_code == 201, reply.text
@@ -25,6 +25,12 @@ def fly(stack: Stack, client: httpx.Client, mission: dict[str, Any]) -> dict[str
     while view["status"] in ("planned", "running") and time.monotonic() < deadline:
         time.sleep(0.5)
         view = client.get(f"/missions/{mission_id}").json()
+    return dict(view)
+
+
+def fly(stack: Stack, client: httpx.Client, mission: dict[str, Any]) -> dict[str, Any]:
+    """Submit ``mission`` once the fleet is up; wait (bounded) until it completes."""
+    view = fly_to_the_end(stack, client, mission)
     assert view["status"] == "completed", (view["progress"], stack.logs())
     return view
 
