@@ -25,6 +25,9 @@ DEFAULT_DATA_DIR = Path("data") / "sitl"
 """Relative to the working directory, beside the server's default data directory."""
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 """Each stops the fleet cleanly, whatever disposition was inherited (SIG_IGN included)."""
+SIGNAL_EXIT_BASE = 128
+"""A fleet stopped by signal N exits 128 + N, as a shell reports a killed process (and as
+``--processes K`` does), so a supervisor can tell a stop from a finished ``--duration``."""
 
 
 def _address(text: str) -> Address:
@@ -229,9 +232,12 @@ def main(argv: list[str] | None = None, prog: str = "python -m sitl") -> int:
         return multiprocess.run(argv, args.vehicles, args.sysid_start, args.processes)
     fleets: list[Fleet] = []
     stopping = threading.Event()
+    received: list[int] = []
 
     def _on_signal(signum: int, _frame: FrameType | None) -> None:
         logger.info("signal %d: shutting down", signum)
+        if not received:
+            received.append(signum)
         stopping.set()
         for fleet in fleets:
             fleet.stop()
@@ -241,7 +247,8 @@ def main(argv: list[str] | None = None, prog: str = "python -m sitl") -> int:
         # Installed before the fleet is built, so a signal during start-up also ends cleanly.
         previous = {s: signal.signal(s, _on_signal) for s in STOP_SIGNALS}
     if args.backend == "ardupilot-json":
-        return _serve_ardupilot_json(args, stopping, previous)
+        code = _serve_ardupilot_json(args, stopping, previous)
+        return SIGNAL_EXIT_BASE + received[0] if received and code == 0 else code
     try:
         try:
             fleet = Fleet(config_from_args(args))
@@ -264,7 +271,7 @@ def main(argv: list[str] | None = None, prog: str = "python -m sitl") -> int:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
     logger.info("stopped at sim time %.1f s", fleet.clock.time_s)
-    return 0
+    return SIGNAL_EXIT_BASE + received[0] if received else 0
 
 
 def _serve_ardupilot_json(

@@ -55,7 +55,7 @@ def test_sitl_stops_cleanly(tmp_path: Path, sig: signal.Signals) -> None:
            "--out", f"127.0.0.1:{free_port()}", "--no-gcs"]  # fmt: skip
     proc = _start(cmd, log)
     _wait_for_line(proc, log, "vehicles up", 60)
-    assert _stop(proc, sig) == 0, log.read_text()
+    assert _stop(proc, sig) == 128 + sig, log.read_text()  # as --processes K and serve do
     assert f"signal {int(sig)}: shutting down" in log.read_text()
 
 

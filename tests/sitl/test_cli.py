@@ -84,11 +84,15 @@ def _start_sitl() -> subprocess.Popen[str]:
     raise AssertionError("sitl did not start:\n" + "".join(seen))
 
 
-def test_sigterm_stops_the_process_cleanly() -> None:
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT, signal.SIGHUP],
+                         ids=lambda s: s.name)  # fmt: skip
+def test_a_stop_signal_ends_the_process_with_128_plus_the_signal(sig: signal.Signals) -> None:
     proc = _start_sitl()
     try:
-        proc.send_signal(signal.SIGTERM)
-        assert proc.wait(timeout=10.0) == 0
+        proc.send_signal(sig)
+        assert proc.wait(timeout=10.0) == 128 + sig
+        assert proc.stderr is not None
+        assert "stopped at sim time" in proc.stderr.read()  # a clean stop, not a traceback
     finally:
         if proc.poll() is None:
             proc.kill()
