@@ -30,10 +30,13 @@ FLOOD_MAX_S = 120.0  # the flood lasts until the test stops it, at most this lon
 COMMAND_ATTEMPTS = 4  # a flooded socket may drop a ground station's command: it retries
 
 
-def flood(port: int, stop: Any, seconds: float, rate_hz: int, seed: int) -> None:
+def flood(port: int, stop: Any, started: Any, count: Any, seconds: float, rate_hz: int,
+          seed: int) -> None:
     """Send `rate_hz` datagrams a second to `port` until `stop` is set.
 
-    Commands, garbage and commands for a foreign target, interleaved.
+    Commands, garbage and commands for a foreign target, interleaved. `started` is set
+    once sending has begun (a spawned process can take seconds to get there on a busy
+    machine) and `count` holds the datagrams sent so far.
     """
     import random
 
@@ -56,6 +59,8 @@ def flood(port: int, stop: Any, seconds: float, rate_hz: int, seed: int) -> None
             except OSError:
                 pass
             sent += 1
+        count.value = sent
+        started.set()
         time.sleep(0.001)
     sock.close()
 
@@ -74,9 +79,9 @@ def test_flood_at_one_vehicle(tmp_path: object) -> None:
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     addr = ("127.0.0.1", base + 1)
     ctx = multiprocessing.get_context("spawn")
-    stop = ctx.Event()
+    stop, started, sent = ctx.Event(), ctx.Event(), ctx.Value("q", 0)
     flooder = ctx.Process(
-        target=flood, args=(base + 1, stop, FLOOD_MAX_S, FLOOD_HZ, 5), daemon=True
+        target=flood, args=(base + 1, stop, started, sent, FLOOD_MAX_S, FLOOD_HZ, 5), daemon=True
     )
     try:
         peer.wait_for("HEARTBEAT", 1, lambda m: m.system_status == M.MAV_STATE_STANDBY,
@@ -86,8 +91,10 @@ def test_flood_at_one_vehicle(tmp_path: object) -> None:
             pass
         calm_pace = (w1[1] - t0) / 1000.0 / (w1[0] - w0)
         flooder.start()
+        assert started.wait(60.0), "the flooder never started sending"
         time.sleep(0.5)
         w0, t0 = boot_ms(peer, 2)
+        sent_before = sent.value
         # The flooded vehicle answers every command and flies.
         custom = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
         tries = {"timeout_s": 3.0, "attempts": COMMAND_ATTEMPTS}
@@ -101,6 +108,8 @@ def test_flood_at_one_vehicle(tmp_path: object) -> None:
                                 M.MAVLINK_MSG_ID_HOME_POSITION, **tries) == 0  # fmt: skip
         assert flooder.is_alive()  # all of that happened under the flood
         w1, t1 = boot_ms(peer, 3)
+        flood_hz = (sent.value - sent_before) / (w1 - w0)
+        assert flood_hz > 1000, f"the flood reached only {flood_hz:.0f} datagrams/s"
         pace = (t1 - t0) / 1000.0 / (w1 - w0)
         assert pace > 0.5 * calm_pace, (
             f"fleet ran at {pace:.2f}x under the flood, {calm_pace:.2f}x before it "
