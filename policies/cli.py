@@ -110,6 +110,7 @@ def add_bench_subcommands(kinds: argparse._SubParsersAction) -> None:  # type: i
 def _train_controller(args: argparse.Namespace) -> int:
     import logging
 
+    from policies.ppo import PolicyFileError
     from policies.train import TrainConfig, command_line, export_checkpoint, parse_fleets, train
 
     logging.basicConfig(
@@ -154,12 +155,14 @@ def _train_controller(args: argparse.Namespace) -> int:
         log_std_init=args.log_std_init,
         shield=args.shield,
         init_from=args.init_from,
+        init_policy=args.init_policy,
+        gate=args.gate,
     )
     run_dir = Path(args.resume) if args.resume else Path(args.out)
     try:
         meta = train(cfg, run_dir, resume=bool(args.resume), command=command_line(),
                      ship=args.ship, eval_policy=not args.no_eval)
-    except FileNotFoundError as exc:
+    except (FileNotFoundError, PolicyFileError) as exc:
         print(f"swarmlink train controller: error: {exc}", file=sys.stderr)
         return 2
     done = (f"trained {meta['steps']} steps in {meta['wall_time_s']:.0f} s; policy in "
@@ -254,6 +257,17 @@ def add_train_subcommands(kinds: argparse._SubParsersAction) -> None:  # type: i
         "--shield", action="store_true", help="pass the policy's set-points through ORCA, in "
         "training as in flight: the correction can speed a vehicle up or steer it, but not "
         "into a neighbour"
+    )
+    p.add_argument(
+        "--gate", type=float, default=0.0, metavar="NEAR_MISSES", help="traffic gate: the "
+        "correction applies in full while another vehicle is (or within 2 s will be) closer "
+        "than this many near-miss distances and fades out at twice that, so a vehicle alone "
+        "flies the action base exactly; 0 applies it everywhere"
+    )
+    p.add_argument(
+        "--init-policy", metavar="POLICY", default=None, help="start the actor and the "
+        "observation statistics from a policy file (e.g. policies/trained/ppo_swarm); the "
+        "critic starts fresh, so pair it with --critic-warmup"
     )
     p.add_argument(
         "--init-from", metavar="RUN_DIR", default=None, help="start from RUN_DIR's latest "

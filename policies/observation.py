@@ -83,6 +83,11 @@ class ActionSpec:
     """Pass base + correction through ORCA as the preferred velocity, so the learned
     correction can speed a vehicle up or steer it, but not into a neighbour's
     forbidden half-plane."""
+    gate: float = 0.0
+    """Traffic gate, in near-miss distances: the correction applies in full while another
+    airborne vehicle is, or within `GATE_HORIZON_S` will be, closer than ``gate`` near-miss
+    distances, and fades to nothing at twice that; a vehicle with nobody near flies its
+    base controller exactly. 0 turns the gate off (the correction always applies)."""
 
     def __post_init__(self) -> None:
         if self.base not in ACTION_BASES:
@@ -107,6 +112,8 @@ class ActionSpec:
         corr = np.empty_like(a)
         corr[:, :2] = a[:, :2] * (self.horizontal_fraction * vmax)[:, None]
         corr[:, 2] = a[:, 2] * self.vertical_mps
+        if self.gate > 0.0:
+            corr *= traffic_gate(obs, self.gate * near_miss_m)[:, None]
         if base is None:
             base = self.base_velocity(obs, near_miss_m)
         v = base + corr
@@ -117,6 +124,28 @@ class ActionSpec:
         if self.shield:
             v = _orca(near_miss_m, self.max_vertical_mps).setpoints(obs, preferred=v)
         return v
+
+
+GATE_HORIZON_S = 2.0
+"""How far ahead the traffic gate looks for a closest approach [s]."""
+
+
+def traffic_gate(obs: FleetObservation, radius_m: float,
+                 horizon_s: float = GATE_HORIZON_S) -> np.ndarray:
+    """(N,) in [0, 1]: 1 while the nearest (now or within ``horizon_s``, at constant
+    velocities) other airborne vehicle is within ``radius_m``, 0 beyond twice that."""
+    n = len(obs)
+    others_p, others_v = obs.all_positions(), obs.all_velocities()
+    if n == 0 or len(others_p) < 2:
+        return np.zeros(n)
+    rel_p = others_p[None, :, :] - obs.positions[:, None, :]
+    rel_v = others_v[None, :, :] - obs.velocities[:, None, :]
+    vv = (rel_v * rel_v).sum(axis=2)
+    t = np.clip(-(rel_p * rel_v).sum(axis=2) / np.maximum(vv, 1e-9), 0.0, horizon_s)
+    d = np.linalg.norm(rel_p + rel_v * t[..., None], axis=2)
+    d[np.arange(n), np.arange(n)] = np.inf
+    nearest = np.nan_to_num(d.min(axis=1), nan=np.inf)
+    return np.clip(2.0 - nearest / radius_m, 0.0, 1.0)
 
 
 @lru_cache(maxsize=8)

@@ -3,9 +3,12 @@
 No sockets and no MAVLink: a `SwarmSim` holds one `sitl.physics.World` and one
 `sitl.autopilot.Autopilot` per vehicle, exactly the pieces a SITL vehicle flies
 with, and advances them one server control tick at a time under a velocity
-set-point per vehicle (what GUIDED mode does with SET_POSITION_TARGET_LOCAL_NED
-velocities). It also models what the server really sees: telemetry sampled at
-the server's telemetry rate, up to one control tick late, with small noise.
+set-point per vehicle, with the horizontal speed and acceleration limits GUIDED
+mode applies to SET_POSITION_TARGET_LOCAL_NED velocities (WPNAV_SPEED,
+WPNAV_ACCEL). (The SITL's batched cascade, `sitl.batch_autopilot`, is slower
+than this loop at these fleet sizes: its fixed per-call numpy cost exceeds
+twenty scalar updates.) It also models what the server really sees: telemetry
+sampled at the server's telemetry rate, up to one control tick late, with small noise.
 Per episode it randomises that latency, the vehicles' true mass and a light
 steady wind, so a policy does not learn the simulator's exact timing.
 
@@ -54,6 +57,12 @@ class SimConfig:
     """False: no latency, noise, wind or mass change (for deterministic checks)."""
     near_miss_m: float | None = None
     """Near-miss distance [m]; None: the airframe's default in `NEAR_MISS_M`."""
+    wpnav_accel_mps2: float | None = None
+    """Horizontal acceleration limit of the velocity command [m/s^2] (WPNAV_ACCEL); None:
+    the SITL's default for the airframe (its braking limit); math.inf: none."""
+    wpnav_speed_mps: float | None = None
+    """Horizontal speed cap [m/s] (WPNAV_SPEED); None: the SITL's default (the airframe's
+    limit, at most 10 m/s); math.inf: none."""
 
     @property
     def vehicle_model(self) -> VehicleModel:
@@ -115,6 +124,11 @@ class SwarmSim:
         self.dt = 1.0 / cfg.control_hz
         ap_dt = 1.0 / cfg.autopilot_hz
         self.autopilots = [Autopilot(self.model, ap_dt) for _ in range(n_vehicles)]
+        lim = self.model.limits
+        self._accel_xy = (lim.decel_xy_mps2 if cfg.wpnav_accel_mps2 is None
+                          else float(cfg.wpnav_accel_mps2))
+        self._speed_xy = (min(10.0, lim.max_speed_xy_mps) if cfg.wpnav_speed_mps is None
+                          else float(cfg.wpnav_speed_mps))
         for i in range(n_vehicles):
             self.world.add_vehicle(self.model, (3.0 * i, 0.0, 0.0))
         self._uids = {self.world.body_id(i): i for i in range(n_vehicles)}
@@ -171,7 +185,10 @@ class SwarmSim:
         """Fly one control tick with one ENU velocity set-point [m/s] per vehicle."""
         v = np.nan_to_num(np.asarray(velocity_setpoints, dtype=float), nan=0.0, posinf=0.0,
                           neginf=0.0)
-        targets = [Target(velocity=(float(a), float(b), float(c))) for a, b, c in v]
+        speed = None if math.isinf(self._speed_xy) else self._speed_xy
+        accel = None if math.isinf(self._accel_xy) else self._accel_xy
+        targets = [Target(velocity=(float(a), float(b), float(c)), max_speed_xy=speed,
+                          max_accel_xy=accel) for a, b, c in v]
         world, aps = self.world, self.autopilots
         ap_dt = 1.0 / self.config.autopilot_hz
         for k in range(self.autopilot_per_tick):

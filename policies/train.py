@@ -44,6 +44,7 @@ from policies.ppo import (
     DEFAULT_POLICY,
     NET_ARCH,
     ActorPolicy,
+    PolicyFileError,
     PPOController,
     actor_network,
     load_policy,
@@ -98,6 +99,12 @@ class TrainConfig:
     ``orca`` so that the untrained policy (mean action near zero) already flies ORCA."""
     shield: bool = False
     """Pass the policy's set-points through ORCA (`ActionSpec.shield`), in training as in flight."""
+    gate: float = 0.0
+    """Traffic gate of the correction, in near-miss distances (`ActionSpec.gate`; 0: off)."""
+    init_policy: str | None = None
+    """A policy file (``NAME.pt`` + ``NAME.json``, e.g. the shipped one) whose actor and
+    normalisation statistics this run starts from; the critic starts fresh (pair it with
+    ``critic_warmup_rollouts``)."""
     init_from: str | None = None
     """A run directory whose latest checkpoint (weights and normalisation) this run starts
     from instead of a fresh network: fine-tuning under another configuration."""
@@ -120,7 +127,7 @@ def parse_fleets(text: str) -> list[tuple[str, int]]:
 
 def action_spec(cfg: TrainConfig) -> ActionSpec:
     """How the run's actions become set-points."""
-    return ActionSpec(base=cfg.action_base, shield=cfg.shield)
+    return ActionSpec(base=cfg.action_base, shield=cfg.shield, gate=cfg.gate)
 
 
 def make_vec_env(cfg: TrainConfig) -> VehicleVecEnv:
@@ -270,8 +277,12 @@ class CriticWarmup(BaseCallback):
                 param.requires_grad_(False)
 
     def _on_rollout_end(self) -> None:
+        # Called before the update on this rollout, which must still be critic-only.
         self.left -= 1
+
+    def _on_rollout_start(self) -> None:
         if self.left == 0:
+            self.left = -1
             for param in self._actor():
                 param.requires_grad_(True)
             log.info("critic warm-up over: the actor trains from now on")
@@ -462,6 +473,8 @@ def train(cfg: TrainConfig, run_dir: Path, resume: bool = False,
             policy_kwargs={"net_arch": {"pi": list(cfg.net_arch), "vf": list(cfg.net_arch)},
                            "activation_fn": torch.nn.ReLU, "log_std_init": cfg.log_std_init},
         )
+        if cfg.init_policy:
+            load_actor(model, env, cfg.init_policy, cfg.action_base)
     log.info("training %s: %d vehicle slots over fleets %s, %d -> %d steps", run_dir,
              venv.num_envs, cfg.fleets, start_steps, cfg.total_steps)
     prior_wall = _previous_wall(run_dir) if resume else 0.0
@@ -512,6 +525,37 @@ def train(cfg: TrainConfig, run_dir: Path, resume: bool = False,
         log.info("shipped the policy to %s.{pt,json}", DEFAULT_POLICY)
     env.close()
     return meta
+
+
+def load_actor(model: PPO, env: VecNormalize, policy_path: str, action_base: str) -> None:
+    """Copy a policy file's actor weights and observation statistics into a new ``model``.
+
+    The policy must have this run's observation layout and network shape; the
+    statistics are given a large count so that training moves them slowly.
+    """
+    policy = load_policy(policy_path)
+    if policy.action_spec.base != action_base:
+        raise PolicyFileError(f"{policy_path}: its actions correct {policy.action_spec.base!r}, "
+                         f"this run's {action_base!r} (set --action-base "
+                         f"{policy.action_spec.base})")
+    if policy.obs_spec.size != model.observation_space.shape[0]:
+        raise PolicyFileError(f"{policy_path}: observes {policy.obs_spec.size} features, this run "
+                         f"{model.observation_space.shape[0]} (set --neighbours "
+                         f"{policy.obs_spec.neighbours})")
+    mine = [m for m in model.policy.mlp_extractor.policy_net if isinstance(m, torch.nn.Linear)]
+    mine.append(model.policy.action_net)
+    theirs = [m for m in policy.network if isinstance(m, torch.nn.Linear)]
+    if [m.weight.shape for m in mine] != [m.weight.shape for m in theirs]:
+        raise PolicyFileError(f"{policy_path}: its network {[m.out_features for m in theirs][:-1]} "
+                         "is not this run's --net-arch")
+    with torch.no_grad():
+        for dst, src in zip(mine, theirs, strict=True):
+            dst.load_state_dict(src.state_dict())
+    env.obs_rms.mean = policy.obs_mean.astype(np.float64)
+    env.obs_rms.var = (policy.obs_std.astype(np.float64) ** 2)
+    env.obs_rms.count = 1e6
+    log.info("actor and observation statistics from %s (%s steps)", policy_path,
+             policy.metadata.get("steps", "?"))
 
 
 def _source_shape(cfg: TrainConfig) -> TrainConfig:

@@ -92,3 +92,22 @@ def test_vehicles_flown_into_each_other_count_a_collision() -> None:
     assert sim.safety.collisions >= 1
     assert sim.safety.min_separation_m < sim._contact_reach_m
     sim.close()
+
+
+def test_velocity_setpoints_are_slewed_at_wpnav_accel_as_the_sitl_flies_guided() -> None:
+    """A step to 5 m/s takes about 5 / WPNAV_ACCEL seconds, as in the SITL's GUIDED mode."""
+    def speed_after(ticks: int, **limits: float) -> float:
+        sim = SwarmSim(1, SimConfig(randomise=False, **limits))
+        sim.reset(np.array([[0.0, 0.0, 5.0]]))
+        for _ in range(ticks):
+            sim.step(np.array([[5.0, 0.0, 0.0]]))
+        speed = float(np.linalg.norm(sim.velocities()[0, :2]))
+        sim.close()
+        return speed
+
+    accel = SwarmSim(1, SimConfig()).model.limits.decel_xy_mps2  # the default WPNAV_ACCEL
+    limited = speed_after(5)  # 0.5 s
+    assert limited == pytest.approx(0.5 * accel, abs=0.5)
+    assert speed_after(5, wpnav_accel_mps2=1.0) == pytest.approx(0.5, abs=0.3)
+    assert speed_after(5, wpnav_accel_mps2=float("inf")) > limited + 0.5
+    assert speed_after(30, wpnav_speed_mps=2.0) == pytest.approx(2.0, abs=0.2)

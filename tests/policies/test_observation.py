@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -14,6 +16,7 @@ from policies.observation import (
     ActionSpec,
     ObservationSpec,
     build_observation,
+    traffic_gate,
 )
 from policies.orca import OrcaController
 
@@ -119,6 +122,30 @@ def test_shielded_action_is_orca_applied_to_base_plus_correction() -> None:
     small = OrcaController.for_near_miss(0.3)  # the shield follows the airframe
     assert np.allclose(nano, small.setpoints(obs, preferred=ActionSpec(base="orca").setpoints(
         obs, actions, near_miss_m=0.3)))
+
+
+def test_traffic_gate_leaves_a_lone_vehicle_on_its_base_and_opens_in_traffic() -> None:
+    pos = np.array([[0.0, 0.0, 5.0], [4.0, 0.0, 5.0], [30.0, 0.0, 5.0], [60.0, 0.0, 5.0]])
+    vel = np.zeros((4, 3))
+    vel[3] = [-10.0, 0.0, 0.0]  # 30 m from vehicle 2 but 10 m/s closing: 10 m in 2 s
+    obs = FleetObservation(positions=pos, velocities=vel, targets=pos + [5.0, 5.0, 0.0],
+                           max_speed_mps=np.full(4, 5.0))
+    gate = traffic_gate(obs, radius_m=6.0)
+    assert gate[0] == 1.0 and gate[1] == 1.0  # 4 m apart, inside the radius
+    assert gate[2] == pytest.approx(2.0 - 10.0 / 6.0)  # fading: closest approach 10 m
+    assert gate[3] == pytest.approx(gate[2])
+    alone = traffic_gate(replace(obs, velocities=np.zeros((4, 3))), radius_m=6.0)
+    assert alone[2] == 0.0 and alone[3] == 0.0  # 26 and 30 m, not closing
+    spec, plain = ActionSpec(gate=4.0), ActionSpec()
+    actions = np.ones((4, 3))
+    gated = spec.setpoints(replace(obs, velocities=np.zeros((4, 3))), actions, near_miss_m=1.5)
+    base = guidance_velocity(replace(obs, velocities=np.zeros((4, 3))))
+    assert np.allclose(gated[2:], base[2:])  # nobody near: exactly the base controller
+    assert np.allclose(gated[:2], plain.setpoints(replace(obs, velocities=np.zeros((4, 3))),
+                                                  actions, near_miss_m=1.5)[:2])
+    assert np.all(traffic_gate(FleetObservation(positions=pos[:1], velocities=vel[:1],
+                                                targets=pos[:1], max_speed_mps=np.ones(1)),
+                               6.0) == 0.0)
 
 
 def test_observation_does_not_depend_on_where_the_fleet_is() -> None:

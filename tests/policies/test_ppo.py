@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import shutil
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -76,6 +77,28 @@ def test_fine_tuning_starts_from_another_runs_weights_under_its_own_settings(
               tmp_path / "other", command="test", eval_policy=False)
 
 
+def test_training_starts_from_a_policy_file_with_its_actor_and_statistics(
+    trained: Path, tmp_path: Path
+) -> None:
+    source = load_policy(trained / "policy" / "ppo_swarm")
+    cfg = TrainConfig(total_steps=128, fleets="quad:2", n_steps=128, batch_size=64, n_epochs=1,
+                      eval_every=10**9, net_arch=[32, 32], gate=4.0,
+                      init_policy=str(trained / "policy" / "ppo_swarm"),
+                      critic_warmup_rollouts=1)
+    meta = train(cfg, tmp_path / "tuned", command="test", eval_policy=False)
+    tuned = load_policy(tmp_path / "tuned" / "policy" / "ppo_swarm")
+    assert tuned.action_spec.gate == 4.0 and meta["config"]["gate"] == 4.0
+    for a, b in zip(tuned.network.parameters(), source.network.parameters(), strict=True):
+        assert np.allclose(a.detach().numpy(), b.detach().numpy())  # the warm-up froze it
+    assert np.allclose(tuned.obs_mean, source.obs_mean, atol=1e-3)
+    with pytest.raises(PolicyFileError, match="not this run's --net-arch"):
+        train(replace(cfg, net_arch=[16]), tmp_path / "other", command="test",
+              eval_policy=False)
+    with pytest.raises(PolicyFileError, match="set --action-base guidance"):
+        train(replace(cfg, action_base="orca"), tmp_path / "third", command="test",
+              eval_policy=False)
+
+
 def test_orca_based_training_starts_at_orca_and_ships_its_base(tmp_path: Path) -> None:
     cfg = TrainConfig(total_steps=128, fleets="quad:2", n_steps=64, batch_size=64, n_epochs=1,
                       eval_every=10**9, net_arch=[16], action_base="orca")
@@ -138,11 +161,15 @@ def test_critic_warmup_leaves_the_actor_untouched(tmp_path: Path) -> None:
                 policy_kwargs={"net_arch": [16]}, device="cpu", seed=0)
     before = [p.detach().clone() for p in model.policy.action_net.parameters()]
     critic = [p.detach().clone() for p in model.policy.value_net.parameters()]
-    model.learn(64, callback=CriticWarmup(3))
+    model.learn(64, callback=CriticWarmup(1))  # one rollout of 2 x 32 steps, critic only
     assert all(torch.equal(a, b) for a, b in zip(before, model.policy.action_net.parameters(),
                                                   strict=True))
     assert not all(torch.equal(a, b) for a, b in zip(critic,
                                                       model.policy.value_net.parameters(),
+                                                      strict=True))
+    model.learn(128, callback=CriticWarmup(1))  # the second rollout trains the actor too
+    assert not all(torch.equal(a, b) for a, b in zip(before,
+                                                      model.policy.action_net.parameters(),
                                                       strict=True))
 
 
