@@ -46,23 +46,43 @@ class Mixer:
 
     def rotor_thrusts(self, thrust: float, tx: float, ty: float, tz: float) -> list[float]:
         """Per-rotor thrusts [N] within the motor limits."""
-        inv = self._inv
-        base = [row[0] * thrust + row[1] * tx + row[2] * ty for row in inv]
-        yaw = [row[3] * tz for row in inv]
+        (a0, a1, a2, a3), (b0, b1, b2, b3), (c0, c1, c2, c3), (d0, d1, d2, d3) = self._inv
+        f0 = a0 * thrust + a1 * tx + a2 * ty
+        f1 = b0 * thrust + b1 * tx + b2 * ty
+        f2 = c0 * thrust + c1 * tx + c2 * ty
+        f3 = d0 * thrust + d1 * tx + d2 * ty
+        y0, y1, y2, y3 = a3 * tz, b3 * tz, c3 * tz, d3 * tz
         lo, hi = self._f_min, self._f_max
-        scale = 1.0
-        for b, y in zip(base, yaw, strict=True):
-            if y > 0.0 and b + y > hi:
-                scale = min(scale, max(0.0, (hi - b) / y))
-            elif y < 0.0 and b + y < lo:
-                scale = min(scale, max(0.0, (lo - b) / y))
-        out = []
-        for b, y in zip(base, yaw, strict=True):
-            f = b + scale * y
-            out.append(lo if f < lo else (hi if f > hi else f))
-        return out
+        t0, t1, t2, t3 = f0 + y0, f1 + y1, f2 + y2, f3 + y3
+        if lo <= t0 <= hi and lo <= t1 <= hi and lo <= t2 <= hi and lo <= t3 <= hi:
+            return [t0, t1, t2, t3]  # no motor saturates: the whole yaw torque, nothing clipped
+        scale = _yaw_scale(f0, y0, lo, hi, 1.0)
+        scale = _yaw_scale(f1, y1, lo, hi, scale)
+        scale = _yaw_scale(f2, y2, lo, hi, scale)
+        scale = _yaw_scale(f3, y3, lo, hi, scale)
+        f0, f1, f2, f3 = f0 + scale * y0, f1 + scale * y1, f2 + scale * y2, f3 + scale * y3
+        return [
+            lo if f0 < lo else (hi if f0 > hi else f0),
+            lo if f1 < lo else (hi if f1 > hi else f1),
+            lo if f2 < lo else (hi if f2 > hi else f2),
+            lo if f3 < lo else (hi if f3 > hi else f3),
+        ]
 
     def motor_speeds(self, thrust: float, tx: float, ty: float, tz: float) -> list[float]:
         """Motor speeds [rpm] producing the requested thrust and torques."""
-        kf = self._kf
-        return [math.sqrt(f / kf) for f in self.rotor_thrusts(thrust, tx, ty, tz)]
+        kf, sqrt = self._kf, math.sqrt
+        f0, f1, f2, f3 = self.rotor_thrusts(thrust, tx, ty, tz)
+        return [sqrt(f0 / kf), sqrt(f1 / kf), sqrt(f2 / kf), sqrt(f3 / kf)]
+
+
+def _yaw_scale(base: float, yaw: float, lo: float, hi: float, scale: float) -> float:
+    """`scale` lowered so that this rotor's thrust `base` + scale * `yaw` stays within
+    [lo, hi] [N] if the yaw share alone would push it out (never below 0)."""
+    if yaw > 0.0 and base + yaw > hi:
+        k = (hi - base) / yaw
+    elif yaw < 0.0 and base + yaw < lo:
+        k = (lo - base) / yaw
+    else:
+        return scale
+    k = k if k > 0.0 else 0.0
+    return k if k < scale else scale
