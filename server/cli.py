@@ -111,6 +111,7 @@ def _serve(args: argparse.Namespace) -> int:
     from server.app import create_app
     from server.serving import Server
     from server.settings import load_settings
+    from server.storage import DatabaseUnavailable, check_database
 
     setup_logging(args.log_level, args.log_style)
     try:
@@ -131,7 +132,8 @@ def _serve(args: argparse.Namespace) -> int:
             require_token=args.require_token,
         )
         _probe_udp([*settings.mavlink, *settings.gcs_router])
-    except (ValidationError, OSError, ValueError) as exc:
+        check_database(settings.resolved_database_url())
+    except (ValidationError, OSError, ValueError, DatabaseUnavailable) as exc:
         print(f"swarmlink serve: error: {exc}", file=sys.stderr)
         return 2
     app = create_app(settings)

@@ -1,4 +1,4 @@
-"""Persistence of missions, plans, events and results (SQLite by default, any SQLAlchemy URL).
+"""Persistence of missions, plans, events and results (SQLite by default, or PostgreSQL).
 
 Each submission is stored in one transaction together with its plan, so a
 rejected or failed submission leaves nothing half-stored. Missions that were
@@ -6,34 +6,52 @@ flying when the server stopped are marked ``interrupted`` at the next start:
 nothing a client submitted is lost. SQLite runs in WAL mode (readers never wait
 for the writer thread), and the schema's version is recorded in the database
 and checked at start: a database from another version is refused, not misread.
+PostgreSQL takes a ``postgresql+psycopg://user:password@host:port/dbname`` URL (the
+``postgres`` extra installs the driver). A URL that cannot be used (unknown
+dialect, driver missing, host unreachable) fails at start with an error naming
+it, its password masked; connecting waits at most ``CONNECT_TIMEOUT_S``.
 """
 
 from __future__ import annotations
 
 import datetime as dt
 import json
+import re
 from pathlib import Path
 from typing import Any
 
 from sqlalchemy import (
     JSON,
     DateTime,
+    Dialect,
+    Engine,
     Float,
     ForeignKey,
     Integer,
     String,
+    TypeDecorator,
     create_engine,
     event,
+    make_url,
     select,
 )
+from sqlalchemy.exc import ArgumentError, DBAPIError, NoSuchModuleError
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, sessionmaker
 
 SCHEMA_VERSION = 1
 """Version of the tables below; bump it (and migrate) on any change to them."""
 
 
+CONNECT_TIMEOUT_S = 10
+"""Longest wait for a database server to answer a connection [s]."""
+
+
 class SchemaError(RuntimeError):
     """The database was written by a server with another schema version."""
+
+
+class DatabaseUnavailable(RuntimeError):
+    """The database URL cannot be used: bad form, unknown dialect, no driver, no server."""
 
 
 class Base(DeclarativeBase):
@@ -44,21 +62,56 @@ def _now() -> dt.datetime:
     return dt.datetime.now(dt.UTC)
 
 
+class UtcDateTime(TypeDecorator[dt.datetime]):
+    """A UTC time, read back aware on every backend.
+
+    SQLite keeps no offset (reads come back naive), PostgreSQL answers in the
+    session's time zone: both are turned into UTC so the API says the same.
+    """
+
+    impl = DateTime(timezone=True)
+    cache_ok = True
+
+    def process_bind_param(self, value: dt.datetime | None, dialect: Dialect) -> dt.datetime | None:
+        return None if value is None else value.astimezone(dt.UTC)
+
+    def process_result_value(
+        self, value: dt.datetime | None, dialect: Dialect
+    ) -> dt.datetime | None:
+        if value is None:
+            return None
+        return value.replace(tzinfo=dt.UTC) if value.tzinfo is None else value.astimezone(dt.UTC)
+
+
+class ClientText(TypeDecorator[str]):
+    """A string a client chose (names, ids): PostgreSQL's text cannot hold NUL.
+
+    On PostgreSQL a NUL becomes U+FFFD (the replacement character) instead of
+    failing the whole write; SQLite keeps the string as it came.
+    """
+
+    impl = String
+    cache_ok = True
+
+    def process_bind_param(self, value: str | None, dialect: Dialect) -> str | None:
+        if value is not None and dialect.name == "postgresql":
+            return value.replace("\x00", "\ufffd")
+        return value
+
+
 class MissionRow(Base):
     __tablename__ = "missions"
 
     id: Mapped[int] = mapped_column(Integer, primary_key=True)
-    name: Mapped[str] = mapped_column(String(128))
+    name: Mapped[str] = mapped_column(ClientText(128))
     status: Mapped[str] = mapped_column(String(32), index=True)
     method: Mapped[str] = mapped_column(String(64))
     submitted: Mapped[dict[str, Any]] = mapped_column(JSON)
     plan: Mapped[dict[str, Any]] = mapped_column(JSON)
     progress: Mapped[dict[str, Any]] = mapped_column(JSON, default=dict)
     results: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
-    created_at: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True), default=_now)
-    updated_at: Mapped[dt.datetime] = mapped_column(
-        DateTime(timezone=True), default=_now, onupdate=_now
-    )
+    created_at: Mapped[dt.datetime] = mapped_column(UtcDateTime, default=_now)
+    updated_at: Mapped[dt.datetime] = mapped_column(UtcDateTime, default=_now, onupdate=_now)
 
 
 class SchemaRow(Base):
@@ -75,32 +128,32 @@ class EventRow(Base):
     time_s: Mapped[float] = mapped_column(Float)
     kind: Mapped[str] = mapped_column(String(32))
     vehicle_id: Mapped[int | None] = mapped_column(Integer, nullable=True)
-    task_id: Mapped[str | None] = mapped_column(String(80), nullable=True)
-    detail: Mapped[str] = mapped_column(String(500), default="")
+    task_id: Mapped[str | None] = mapped_column(ClientText(80), nullable=True)
+    detail: Mapped[str] = mapped_column(ClientText(500), default="")
 
 
 class Store:
     """The database layer the API and the executor share."""
 
     def __init__(self, url: str) -> None:
-        if url.startswith("sqlite:///"):
-            Path(url.removeprefix("sqlite:///")).parent.mkdir(parents=True, exist_ok=True)
-        self.engine = create_engine(url, json_serializer=lambda o: json.dumps(o, default=str))
-        if url.startswith("sqlite"):
-            event.listen(self.engine, "connect", _sqlite_wal)
-        Base.metadata.create_all(self.engine)
+        self.engine = open_engine(url)
+        try:
+            Base.metadata.create_all(self.engine)
+        except DBAPIError as exc:
+            self.engine.dispose()
+            raise _unavailable(url, exc) from exc
         self.sessions = sessionmaker(self.engine, expire_on_commit=False)
-        self._check_schema()
+        self._check_schema(url)
 
-    def _check_schema(self) -> None:
+    def _check_schema(self, url: str) -> None:
         with self.sessions.begin() as s:
             versions = list(s.scalars(select(SchemaRow.version)))
             if not versions:
                 s.add(SchemaRow(version=SCHEMA_VERSION))
             elif versions != [SCHEMA_VERSION]:
                 raise SchemaError(
-                    f"database schema version {versions} but this server uses "
-                    f"{SCHEMA_VERSION}: use another database_url or data_dir"
+                    f"database {masked(url)} has schema version {versions} but this server "
+                    f"uses {SCHEMA_VERSION}: use another database_url or data_dir"
                 )
 
     def mark_interrupted(self) -> int:
@@ -190,6 +243,62 @@ class Store:
 
     def close(self) -> None:
         self.engine.dispose()
+
+
+def check_database(url: str) -> None:
+    """Connect once (bounded) so that a URL that cannot work fails before serving starts."""
+    engine = open_engine(url)
+    try:
+        with engine.connect():
+            pass
+    except DBAPIError as exc:
+        raise _unavailable(url, exc) from exc
+    finally:
+        engine.dispose()
+
+
+def open_engine(url: str) -> Engine:
+    """An engine for ``url``, set up for its dialect; a URL that cannot work fails here."""
+    try:
+        parsed = make_url(url)
+        if parsed.get_backend_name() == "sqlite":
+            if parsed.database and parsed.database != ":memory:":
+                Path(parsed.database).parent.mkdir(parents=True, exist_ok=True)
+            engine = create_engine(parsed, json_serializer=_to_json)
+            event.listen(engine, "connect", _sqlite_wal)
+            return engine
+        connect_args: dict[str, Any] = {}
+        if parsed.get_backend_name() == "postgresql":
+            connect_args["connect_timeout"] = CONNECT_TIMEOUT_S
+        # Pre-ping: a pooled connection that a database restart broke is replaced, not used.
+        return create_engine(
+            parsed, json_serializer=_to_json, connect_args=connect_args, pool_pre_ping=True
+        )
+    except ImportError as exc:
+        hint = " (PostgreSQL's driver: pip install 'swarmlink[postgres]')"
+        raise _unavailable(url, exc, hint) from exc
+    except (ArgumentError, NoSuchModuleError, ValueError) as exc:
+        raise _unavailable(url, exc) from exc
+
+
+def masked(url: str) -> str:
+    """``url`` with its password replaced by ``***`` (for errors and logs)."""
+    try:
+        return make_url(url).render_as_string(hide_password=True)
+    except (ArgumentError, ValueError):
+        return re.sub(r"(://[^:/@]*:)[^@]*@", r"\1***@", url)
+
+
+def _unavailable(url: str, exc: BaseException, hint: str = "") -> DatabaseUnavailable:
+    cause = getattr(exc, "orig", None) or exc
+    reason = (str(cause).strip().splitlines() or [""])[0]
+    return DatabaseUnavailable(
+        f"database_url {masked(url)} cannot be used: {type(cause).__name__}: {reason}{hint}"
+    )
+
+
+def _to_json(value: Any) -> str:
+    return json.dumps(value, default=str)
 
 
 def _sqlite_wal(connection: Any, _record: Any) -> None:

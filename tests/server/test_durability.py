@@ -22,18 +22,31 @@ from tests.server.conftest import free_udp_port, open_client
 from tests.server.test_plans_api import _with_positions
 
 
-def test_sqlite_runs_in_wal_mode_and_a_foreign_schema_is_refused(tmp_path: Path) -> None:
-    url = f"sqlite:///{tmp_path / 'db.sqlite'}"
+def check_foreign_schema_is_refused(url: str) -> None:
+    """A database recorded with another schema version is refused, naming both versions.
+
+    Shared with the PostgreSQL tests (``test_storage_postgres.py``), which pass their URL.
+    """
     store = Store(url)
-    with store.engine.connect() as c:
-        assert c.execute(text("PRAGMA journal_mode")).scalar() == "wal"
     with store.sessions.begin() as s:
         row = s.get(SchemaRow, SCHEMA_VERSION)
         assert row is not None
         row.version = SCHEMA_VERSION + 1
     store.close()
-    with pytest.raises(SchemaError, match=f"this server uses {SCHEMA_VERSION}"):
+    with pytest.raises(
+        SchemaError,
+        match=rf"schema version \[{SCHEMA_VERSION + 1}\] but this server uses {SCHEMA_VERSION}",
+    ):
         Store(url)
+
+
+def test_sqlite_runs_in_wal_mode_and_a_foreign_schema_is_refused(tmp_path: Path) -> None:
+    url = f"sqlite:///{tmp_path / 'db.sqlite'}"
+    store = Store(url)
+    with store.engine.connect() as c:
+        assert c.execute(text("PRAGMA journal_mode")).scalar() == "wal"
+    store.close()
+    check_foreign_schema_is_refused(url)
 
 
 def test_the_writer_keeps_order_and_flush_waits_for_it() -> None:

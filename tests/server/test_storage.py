@@ -5,8 +5,11 @@ from pathlib import Path
 from server.storage import Store
 
 
-def test_missions_survive_restart_and_flying_ones_are_marked_interrupted(tmp_path: Path) -> None:
-    url = f"sqlite:///{tmp_path / 'db.sqlite'}"
+def check_missions_survive_restart(url: str) -> None:
+    """Missions, plans, events and results outlive their Store; flying ones become interrupted.
+
+    Shared with the PostgreSQL tests (``test_storage_postgres.py``), which pass their URL.
+    """
     store = Store(url)
     done = store.add_mission("a", "hungarian", {"name": "a"}, {"routes": []}, {})
     store.update(done, status="completed", results={"tasks_done": 3})
@@ -25,3 +28,8 @@ def test_missions_survive_restart_and_flying_ones_are_marked_interrupted(tmp_pat
     assert again.mission(flying).status == "interrupted"
     assert [e.kind for e in again.events(flying)] == ["takeoff"]
     assert again.mission(flying).submitted == {"name": "b"}
+    again.close()
+
+
+def test_missions_survive_restart_and_flying_ones_are_marked_interrupted(tmp_path: Path) -> None:
+    check_missions_survive_restart(f"sqlite:///{tmp_path / 'db.sqlite'}")
