@@ -157,6 +157,7 @@ def _train_controller(args: argparse.Namespace) -> int:
         init_from=args.init_from,
         init_policy=args.init_policy,
         gate=args.gate,
+        handback=args.handback,
     )
     run_dir = Path(args.resume) if args.resume else Path(args.out)
     try:
@@ -263,6 +264,12 @@ def add_train_subcommands(kinds: argparse._SubParsersAction) -> None:  # type: i
         "correction applies in full while another vehicle is (or within 2 s will be) closer "
         "than this many near-miss distances and fades out at twice that, so a vehicle alone "
         "flies the action base exactly; 0 applies it everywhere"
+    )
+    p.add_argument(
+        "--handback", type=float, default=0.0, metavar="NEAR_MISSES", help="hand-back "
+        "distance: while another vehicle is (or within 2 s will be) closer than this many "
+        "near-miss distances the correction fades out, gone at one near-miss distance, so "
+        "the action base resolves the conflict; 0 turns it off"
     )
     p.add_argument(
         "--init-policy", metavar="POLICY", default=None, help="start the actor and the "

@@ -88,8 +88,16 @@ class ActionSpec:
     airborne vehicle is, or within `GATE_HORIZON_S` will be, closer than ``gate`` near-miss
     distances, and fades to nothing at twice that; a vehicle with nobody near flies its
     base controller exactly. 0 turns the gate off (the correction always applies)."""
+    handback: float = 0.0
+    """Hand-back distance, in near-miss distances: while another vehicle is, or within
+    `GATE_HORIZON_S` will be, closer than this, the correction fades out (gone at the
+    near-miss distance itself), so a conflict about to happen is the base controller's
+    (ORCA's) to resolve. 0 turns it off."""
 
     def __post_init__(self) -> None:
+        if not (self.gate >= 0.0 and (self.handback == 0.0 or self.handback > 1.0)):
+            raise ValueError(f"gate must be >= 0 and handback 0 or > 1 near-miss distances, "
+                             f"got gate {self.gate}, handback {self.handback}")
         if self.base not in ACTION_BASES:
             raise ValueError(f"unknown action base {self.base!r}; known: "
                              f"{', '.join(ACTION_BASES)}")
@@ -99,6 +107,17 @@ class ActionSpec:
         if self.base == "orca":
             return _orca(near_miss_m, self.max_vertical_mps).setpoints(obs)
         return guidance_velocity(obs, max_vertical_mps=self.max_vertical_mps)
+
+    def correction_scale(self, obs: FleetObservation, near_miss_m: float) -> np.ndarray:
+        """(N,) in [0, 1]: how much of each vehicle's correction the gates let through."""
+        nearest = predicted_nearest(obs)
+        scale = np.ones(len(obs))
+        if self.gate > 0.0:
+            scale *= np.clip(2.0 - nearest / (self.gate * near_miss_m), 0.0, 1.0)
+        if self.handback > 1.0:
+            scale *= np.clip((nearest - near_miss_m) / ((self.handback - 1.0) * near_miss_m),
+                             0.0, 1.0)
+        return scale
 
     def setpoints(self, obs: FleetObservation, actions: np.ndarray,
                   base: np.ndarray | None = None, near_miss_m: float = 1.5) -> np.ndarray:
@@ -112,8 +131,8 @@ class ActionSpec:
         corr = np.empty_like(a)
         corr[:, :2] = a[:, :2] * (self.horizontal_fraction * vmax)[:, None]
         corr[:, 2] = a[:, 2] * self.vertical_mps
-        if self.gate > 0.0:
-            corr *= traffic_gate(obs, self.gate * near_miss_m)[:, None]
+        if self.gate > 0.0 or self.handback > 0.0:
+            corr *= self.correction_scale(obs, near_miss_m)[:, None]
         if base is None:
             base = self.base_velocity(obs, near_miss_m)
         v = base + corr
@@ -130,22 +149,27 @@ GATE_HORIZON_S = 2.0
 """How far ahead the traffic gate looks for a closest approach [s]."""
 
 
-def traffic_gate(obs: FleetObservation, radius_m: float,
-                 horizon_s: float = GATE_HORIZON_S) -> np.ndarray:
-    """(N,) in [0, 1]: 1 while the nearest (now or within ``horizon_s``, at constant
-    velocities) other airborne vehicle is within ``radius_m``, 0 beyond twice that."""
+def predicted_nearest(obs: FleetObservation, horizon_s: float = GATE_HORIZON_S) -> np.ndarray:
+    """(N,) distance [m] to the nearest other airborne vehicle, now or at the closest
+    approach within ``horizon_s`` at constant velocities; inf when there is none."""
     n = len(obs)
     others_p, others_v = obs.all_positions(), obs.all_velocities()
     if n == 0 or len(others_p) < 2:
-        return np.zeros(n)
+        return np.full(n, np.inf)
     rel_p = others_p[None, :, :] - obs.positions[:, None, :]
     rel_v = others_v[None, :, :] - obs.velocities[:, None, :]
     vv = (rel_v * rel_v).sum(axis=2)
     t = np.clip(-(rel_p * rel_v).sum(axis=2) / np.maximum(vv, 1e-9), 0.0, horizon_s)
     d = np.linalg.norm(rel_p + rel_v * t[..., None], axis=2)
     d[np.arange(n), np.arange(n)] = np.inf
-    nearest = np.nan_to_num(d.min(axis=1), nan=np.inf)
-    return np.clip(2.0 - nearest / radius_m, 0.0, 1.0)
+    return np.nan_to_num(d.min(axis=1), nan=np.inf)
+
+
+def traffic_gate(obs: FleetObservation, radius_m: float,
+                 horizon_s: float = GATE_HORIZON_S) -> np.ndarray:
+    """(N,) in [0, 1]: 1 while the nearest (now or within ``horizon_s``, at constant
+    velocities) other airborne vehicle is within ``radius_m``, 0 beyond twice that."""
+    return np.clip(2.0 - predicted_nearest(obs, horizon_s) / radius_m, 0.0, 1.0)
 
 
 @lru_cache(maxsize=8)

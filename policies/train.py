@@ -101,6 +101,9 @@ class TrainConfig:
     """Pass the policy's set-points through ORCA (`ActionSpec.shield`), in training as in flight."""
     gate: float = 0.0
     """Traffic gate of the correction, in near-miss distances (`ActionSpec.gate`; 0: off)."""
+    handback: float = 0.0
+    """Hand-back distance of the correction, in near-miss distances (`ActionSpec.handback`;
+    0: off)."""
     init_policy: str | None = None
     """A policy file (``NAME.pt`` + ``NAME.json``, e.g. the shipped one) whose actor and
     normalisation statistics this run starts from; the critic starts fresh (pair it with
@@ -127,7 +130,8 @@ def parse_fleets(text: str) -> list[tuple[str, int]]:
 
 def action_spec(cfg: TrainConfig) -> ActionSpec:
     """How the run's actions become set-points."""
-    return ActionSpec(base=cfg.action_base, shield=cfg.shield, gate=cfg.gate)
+    return ActionSpec(base=cfg.action_base, shield=cfg.shield, gate=cfg.gate,
+                      handback=cfg.handback)
 
 
 def make_vec_env(cfg: TrainConfig) -> VehicleVecEnv:

@@ -148,6 +148,21 @@ def test_traffic_gate_leaves_a_lone_vehicle_on_its_base_and_opens_in_traffic() -
                                6.0) == 0.0)
 
 
+def test_handback_leaves_a_conflict_about_to_happen_to_the_base_controller() -> None:
+    pos = np.array([[0.0, 0.0, 5.0], [1.6, 0.0, 5.0], [20.0, 0.0, 5.0], [25.0, 0.0, 5.0]])
+    obs = FleetObservation(positions=pos, velocities=np.zeros((4, 3)),
+                           targets=pos + [5.0, 5.0, 0.0], max_speed_mps=np.full(4, 5.0))
+    spec = ActionSpec(gate=4.0, handback=2.0)
+    scale = spec.correction_scale(obs, near_miss_m=1.5)
+    assert scale[0] == pytest.approx((1.6 - 1.5) / 1.5)  # 1.6 m apart: nearly handed back
+    assert scale[2] == scale[3] == 1.0  # 5 m apart: in traffic, not in conflict
+    closing = replace(obs, velocities=np.array([[0.0] * 3, [0.0] * 3, [2.0, 0, 0], [-2.0, 0, 0]]))
+    assert spec.correction_scale(closing, 1.5)[2] == 0.0  # 5 m, but they meet within 2 s
+    base = guidance_velocity(closing)
+    out = spec.setpoints(closing, np.ones((4, 3)), base, near_miss_m=1.5)
+    assert np.allclose(out[2:], base[2:])
+
+
 def test_observation_does_not_depend_on_where_the_fleet_is() -> None:
     obs = _fleet(4)
     shifted = FleetObservation(obs.positions + [250.0, -80.0, 0.0], obs.velocities,
