@@ -49,6 +49,8 @@ LANDING_MODES = frozenset({Mode.LAND, Mode.RTL, Mode.SMART_RTL, Mode.AUTO})
 CRASH_TILT_RAD = math.radians(60.0)
 CRASH_S = 2.0
 """Tilted past CRASH_TILT_RAD for CRASH_S while armed and airborne: a crash (ArduCopter's check)."""
+_UPRIGHT_R22 = math.cos(CRASH_TILT_RAD) + 1e-9
+"""Body z's world z component above which the tilt is surely below CRASH_TILT_RAD."""
 CRASH_TOUCHDOWN_MPS = 3.0
 """Touching the ground faster than this while armed is a crash [m/s]: above any descent the
 autopilot flies (LAND_SPEED, WPNAV_SPEED_DN up to the airframe's limit), reached by a fall
@@ -498,10 +500,11 @@ class Copter:
             self._crash(f"hit the ground at {contact.speed_mps:.1f} m/s")
 
     def _check_crash(self, s: RigidState, now: float) -> None:
+        if not self.armed or self.landed is LandedState.ON_GROUND or s.rot[8] > _UPRIGHT_R22:
+            self._tilted_since = None  # the acos below is only needed near the crash tilt
+            return
         tilt = math.acos(max(-1.0, min(1.0, s.rot[8])))
-        if not self.armed or self.landed is LandedState.ON_GROUND or tilt < CRASH_TILT_RAD or (
-            self.params["FS_CRASH_CHECK"] < 0.5
-        ):
+        if tilt < CRASH_TILT_RAD or self.params["FS_CRASH_CHECK"] < 0.5:
             self._tilted_since = None
             return
         if self._tilted_since is None:

@@ -125,6 +125,12 @@ class RigidState:
         return math.atan2(self.rot[3], self.rot[0])
 
 
+def _clip(w: float, top: float) -> float:
+    """`w` within [0, top] (NaN stays NaN, as min(max(w, 0), top))."""
+    w = 0.0 if w < 0.0 else w
+    return top if top < w else w
+
+
 def _quat_to_rot(qx: float, qy: float, qz: float, qw: float) -> list[float]:
     xx, yy, zz = qx * qx, qy * qy, qz * qz
     xy, xz, yz = qx * qy, qx * qz, qy * qz
@@ -288,7 +294,9 @@ class World:
         """Command the four motor speeds [rpm] of vehicle `index` (clipped to the model)."""
         body = self._bodies[index]
         top = body.model.max_rpm
-        body.rpm_cmd = [min(max(float(w), 0.0), top) for w in rpm]
+        w0, w1, w2, w3 = rpm  # unrolled: every vehicle's every control step
+        body.rpm_cmd = [_clip(float(w0), top), _clip(float(w1), top), _clip(float(w2), top),
+                        _clip(float(w3), top)]  # fmt: skip
 
     def step(self) -> None:
         """Apply rotor and aerodynamic loads to every vehicle and advance one step."""

@@ -50,7 +50,8 @@ class SimVehicle:
     @property
     def thrust_ratio(self) -> float:
         """Total rotor thrust over the hover thrust [-]."""
-        return sum(w * w for w in self.world.motor_speeds(self.index)) / self._hover_w2
+        w0, w1, w2, w3 = self.world.motor_speeds(self.index)
+        return (w0 * w0 + w1 * w1 + w2 * w2 + w3 * w3) / self._hover_w2
 
     def control_step(self, now: float) -> None:
         """Run the state machine and the autopilot once; command the motors."""
