@@ -32,10 +32,12 @@ SPAWN_ROW = 10
 """Vehicles per spawn row."""
 
 
-BATCH_MIN_VEHICLES = 16
+BATCH_MIN_VEHICLES = 30
 """From this fleet size on the batched cascade beats one scalar cascade per vehicle: the
-batch pays numpy's per-call cost about 130 times a step whatever the fleet size, the
-scalar cascade some 7 us per vehicle."""
+batch pays numpy's per-call cost about 100 times a step (some 190 us in flight, with
+packing the states) whatever the fleet size, the scalar cascade some 7.5 us per vehicle.
+Measured on a flying fleet: the scalar cascade cost 156, 220, 267 and 308 us per step at
+20, 26, 32 and 40 vehicles, the batch 201, 248, 251 and 253 us."""
 _NO_TARGET = Target(velocity=(0.0, 0.0, 0.0))
 """Stands in for an idle vehicle in the batch (its motors are not commanded from it)."""
 
@@ -145,6 +147,9 @@ class Fleet:
         if config.vehicles >= BATCH_MIN_VEHICLES:
             self.autopilot = BatchAutopilot(model, config.vehicles, self.clock.dt)
         self._engaged = np.zeros(config.vehicles, dtype=bool)
+        """Which vehicles flew a target last step (their cascades are reset as they engage)."""
+        self._engaged_list = [False] * config.vehicles
+        """The same for the scalar cascades."""
         self._packed: tuple[list[Target], TargetArrays] | None = None
         try:
             for sysid in config.sysids:
@@ -186,10 +191,7 @@ class Fleet:
         t1 = clock()
         rows = self._autopilot(targets)
         t2 = clock()
-        for vehicle, target, row in zip(self.vehicles, targets, rows, strict=True):
-            if target is None:
-                idle = vehicle.idle_rpm
-                row = [idle, idle, idle, idle]
+        for vehicle, row in zip(self.vehicles, rows, strict=True):
             vehicle.command(row)
         t3 = clock()
         for _ in range(self.ratio):
@@ -208,22 +210,40 @@ class Fleet:
         times.physics_steps += self.ratio
 
     def _autopilot(self, targets: list[Target | None]) -> list[list[float]]:
-        """Motor speeds [rpm] of every vehicle from one batched cascade (rows: vehicles)."""
+        """Motor speeds [rpm] of every vehicle (idle or stopped where it flies no target)."""
+        if self.autopilot is None:
+            return self._scalar(targets)
         engaged = np.fromiter((t is not None for t in targets), dtype=bool, count=len(targets))
         fresh = engaged & ~self._engaged
         self._engaged = engaged
         if not engaged.any():
-            return [[0.0] * 4 for _ in targets]
-        if self.autopilot is None:
-            return [
-                [0.0] * 4 if t is None else self._scalar(v, t, bool(f))
-                for v, t, f in zip(self.vehicles, targets, fresh, strict=True)
-            ]
+            return [[v.idle_rpm] * 4 for v in self.vehicles]
         if fresh.any():
             self.autopilot.reset(fresh)
         states = state_matrix([vehicle.state for vehicle in self.vehicles])
         rpm: list[list[float]] = self.autopilot.update(states, self._pack(targets)).T.tolist()
+        for i, target in enumerate(targets):
+            if target is None:
+                idle = self.vehicles[i].idle_rpm
+                rpm[i] = [idle, idle, idle, idle]
         return rpm
+
+    def _scalar(self, targets: list[Target | None]) -> list[list[float]]:
+        """One scalar cascade per vehicle (`BATCH_MIN_VEHICLES`), reset when it engages."""
+        rows: list[list[float]] = []
+        engaged = self._engaged_list
+        for i, (vehicle, target) in enumerate(zip(self.vehicles, targets, strict=True)):
+            if target is None:
+                engaged[i] = False
+                idle = vehicle.idle_rpm
+                rows.append([idle, idle, idle, idle])
+                continue
+            autopilot = vehicle.autopilot
+            if not engaged[i]:
+                engaged[i] = True
+                autopilot.reset()
+            rows.append(autopilot.update(vehicle.state, target))
+        return rows
 
     def _pack(self, targets: list[Target | None]) -> TargetArrays:
         """The targets as arrays, repacked only when one changed (targets are immutable)."""
@@ -232,12 +252,6 @@ class Fleet:
         if last is None or any(a is not b for a, b in zip(flown, last[0], strict=True)):
             self._packed = last = (flown, TargetArrays.from_targets(flown))
         return last[1]
-
-    @staticmethod
-    def _scalar(vehicle: SimVehicle, target: Target, fresh: bool) -> list[float]:
-        if fresh:
-            vehicle.autopilot.reset()
-        return vehicle.autopilot.update(vehicle.state, target)
 
     def poll(self, timeout_s: float = 0.0) -> None:
         """Service every endpoint with waiting datagrams, waiting up to `timeout_s` [s]."""

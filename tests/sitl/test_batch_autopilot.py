@@ -11,6 +11,7 @@ import pytest
 
 from sitl.autopilot import Autopilot, Target
 from sitl.batch_autopilot import BatchAutopilot, TargetArrays, state_matrix
+from sitl.mixer import Mixer
 from sitl.physics import RigidState, _quat_to_rot
 from sitl.vehicle_models import MODELS
 
@@ -88,3 +89,41 @@ def test_batch_equals_per_vehicle_when_every_vehicle_is_accel_limited() -> None:
         rows = [ap.update(s, t) for ap, s, t in zip(scalar, states, targets, strict=True)]
         got = batch.update(state_matrix(states), packed)
         np.testing.assert_allclose(got, np.array(rows).T, rtol=1e-9, atol=1e-6)
+
+
+def gentle_state(rng: random.Random) -> RigidState:
+    """Near hover: small errors, tilts and rates, so that no motor saturates."""
+    s = RigidState()
+    s.x, s.y, s.z = rng.uniform(-0.3, 0.3), rng.uniform(-0.3, 0.3), rng.uniform(4.8, 5.2)
+    s.vx, s.vy, s.vz = (rng.uniform(-0.2, 0.2) for _ in range(3))
+    s.p, s.q, s.r = (rng.uniform(-0.02, 0.02) for _ in range(3))
+    q = [rng.gauss(0, 0.002) for _ in range(3)] + [1.0]
+    n = math.sqrt(sum(c * c for c in q))
+    s.qx, s.qy, s.qz, s.qw = (c / n for c in q)
+    s.rot = _quat_to_rot(s.qx, s.qy, s.qz, s.qw)
+    return s
+
+
+@pytest.mark.parametrize("yaw", ["every", "none", "rate"])
+def test_batch_equals_per_vehicle_near_hover(yaw: str) -> None:
+    """The unsaturated mixer and the heading paths taken when every target, or none, sets a
+    heading (the batch skips its per-vehicle selections there) still match the scalar."""
+    model, n, dt = MODELS["quad"], 8, 1.0 / 240.0
+    rng = random.Random(11)
+    scalar = [Autopilot(model, dt) for _ in range(n)]
+    batch = BatchAutopilot(model, n, dt)
+    heading = {"every": lambda: {"yaw": rng.uniform(-0.05, 0.05)}, "none": dict,
+               "rate": lambda: {"yaw_rate": rng.uniform(-0.1, 0.1)}}[yaw]  # fmt: skip
+    targets = [Target(position=(0.0, 0.0, 5.0), max_speed_xy=5.0, max_accel_xy=2.5, **heading())
+               for _ in range(n)]  # fmt: skip
+    packed = TargetArrays.from_targets(targets)
+    lo, hi = (math.sqrt(f / model.kf) for f in Mixer(model).thrust_bounds_n)
+    states = [gentle_state(rng) for _ in range(n)]  # held: the feed-forward stays small
+    for _ in range(10):
+        expected = np.array([ap.update(s, t) for ap, s, t in zip(scalar, states, targets,
+                                                                  strict=True)]).T  # fmt: skip
+        got = batch.update(state_matrix(states), packed)
+        assert lo < expected.min() and expected.max() < hi  # no motor saturated
+        np.testing.assert_allclose(got, expected, rtol=1e-9, atol=1e-6)
+        np.testing.assert_allclose(batch.yaw_sp, [ap.yaw_setpoint for ap in scalar],
+                                   rtol=1e-12, atol=1e-12)  # fmt: skip
