@@ -54,6 +54,10 @@ OCCUPIED_MARGIN_M = 1.0
 AIRBORNE = frozenset({"takeoff", "flying", "returning", "landing"})
 AVOID_ALT_M = 0.5
 """Armed vehicles above this altitude are obstacles for the controller [m]."""
+FOLLOW_PERIOD_S = 1.5
+"""How often the failsafe timeouts are checked against the vehicles' clock rates [s, wall]."""
+FOLLOW_STOP_S = 5.0
+"""How long a release waits for a timeout rewrite under way before cancelling it [s, wall]."""
 
 EventSink = Callable[[MissionProgress, str, int | None, str | None, str], None]
 
@@ -98,6 +102,9 @@ class Executor:
         self._mission: Mission | None = None
         self._paused_s = 0.0
         """Vehicle time spent paused, not counted against the mission timeout [s]."""
+        self._follow_stop = asyncio.Event()
+        self._follower: asyncio.Task[None] | None = None
+        """Keeps the failsafe timeouts in step with the vehicles' clocks while flying."""
 
     async def fly(self, mission: Mission, progress: MissionProgress, resume: bool = False) -> None:
         """Fly ``mission`` to the end (completed, aborted, failed or timed out).
@@ -123,6 +130,8 @@ class Executor:
                 self._preflights[v.vehicle_id] = self._spawn(self._preflight(mission, progress, v))
             elif v.phase == "rejoin":
                 self._preflights[v.vehicle_id] = self._spawn(self._rejoin(mission, progress, v))
+        if self.failsafe is not None:
+            self._follower = asyncio.get_running_loop().create_task(self._follow_clocks(progress))
         wake = self.registry.position_event()
         last_tick = last_now = -math.inf
         try:
@@ -149,6 +158,7 @@ class Executor:
                     progress.ticks.add(time.perf_counter() - started)
         finally:
             self.registry.drop_position_event(wake)
+            self._follow_stop.set()
             self.realloc.cancel()
             for task in list(self._pending):
                 task.cancel()
@@ -329,8 +339,48 @@ class Executor:
         progress.failsafe[sysid] = saved
         self._event(progress, "failsafe_set", sysid, None, detail)
 
+    async def _follow_clocks(self, progress: MissionProgress) -> None:
+        """Every ``FOLLOW_PERIOD_S``, rewrite the FS_GCS_TIMEOUT of each vehicle flown whose
+        clock rate moved past it (off the control tick; each write a bounded wait)."""
+        guard = self.failsafe
+        assert guard is not None
+        while not self._follow_stop.is_set():
+            try:
+                await asyncio.wait_for(self._follow_stop.wait(), FOLLOW_PERIOD_S)
+                return
+            except TimeoutError:
+                pass
+            ids = [
+                k for k, v in sorted(progress.vehicles.items())
+                if k in progress.failsafe and k in guard.written and v.phase not in TERMINAL_PHASES
+            ]  # fmt: skip
+            found = await asyncio.gather(
+                *(guard.follow(k, progress.failsafe[k]) for k in ids), return_exceptions=True
+            )
+            for sysid, events in zip(ids, found, strict=True):
+                if isinstance(events, CommandError):
+                    self._event(progress, "failsafe_not_updated", sysid, None, str(events))
+                elif isinstance(events, BaseException):
+                    raise events
+                else:
+                    for kind, detail in events:
+                        self._event(progress, kind, sysid, None, detail)
+
+    async def _stop_following(self) -> None:
+        """Let a timeout rewrite under way finish (bounded), so that no echo of it meets the
+        restore's; then the follower is gone."""
+        task, self._follower = self._follower, None
+        if task is None:
+            return
+        self._follow_stop.set()
+        await asyncio.wait({task}, timeout=FOLLOW_STOP_S)
+        await cancel_and_wait([task])
+        if not task.cancelled() and task.exception() is not None:
+            log.error("failsafe follower failed", exc_info=task.exception())
+
     async def restore_failsafe(self, progress: MissionProgress) -> None:
         """Release: write back each vehicle's own failsafe values (bounded; silent ones skipped)."""
+        await self._stop_following()
         if self.failsafe is None or not progress.failsafe:
             return
         guard = self.failsafe

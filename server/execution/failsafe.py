@@ -10,17 +10,24 @@ crash) and written back when the server releases the vehicle.
 
 The timeout is configured in wall seconds and written in the vehicle's seconds:
 a simulator running at ``--speedup`` k counts k of its seconds per wall second,
-so it gets k times the value (within ArduCopter's 2-120 s), and the server's
-heartbeat, four times a second, stays well inside it. A real vehicle's clock runs at 1.
+so it gets k times the value (within ArduCopter's 2-120 s). A real vehicle's
+clock runs at 1. The rate is the one of the last few seconds, and it changes: a
+SITL behind its speed-up on a loaded machine catches up later. So while a vehicle
+flies, :meth:`FailsafeGuard.follow` is called every few seconds and rewrites the
+timeout when the clock has sped up past it (or slowed to well under it).
 """
 
 from __future__ import annotations
 
 import asyncio
+import logging
+from dataclasses import dataclass
 from typing import Any
 
 from server.mavlink.params import ParamClient
-from server.mavlink.vehicles import VehicleRegistry
+from server.mavlink.vehicles import VehicleRegistry, VehicleState
+
+log = logging.getLogger(__name__)
 
 ACTIONS = {"rtl": 1, "land": 5}
 """Setting -> FS_GCS_ENABLE (ArduCopter: 1 always RTL, 5 always LAND)."""
@@ -29,9 +36,51 @@ TIMEOUT_RANGE_S = (2.0, 120.0)
 NAMES = ("SYSID_MYGCS", "FS_GCS_ENABLE", "FS_GCS_TIMEOUT")
 RATE_WAIT_S = 3.0
 """Longest wait for enough telemetry to know a vehicle's clock rate [s, wall]."""
+RAISE_ABOVE = 1.1
+"""Rewrite when the timeout needed now exceeds the written one by this factor."""
+LOWER_BELOW = 0.5
+"""Rewrite when the timeout needed now is under this share of the written one."""
+SHORT_BEATS = 3
+"""Warn when even the longest timeout lasts fewer heartbeat periods of wall time."""
 
 Saved = dict[str, dict[str, float]]
 """Parameter name -> {"value", "type"}: what to write back on release (JSON-friendly)."""
+
+
+@dataclass(frozen=True)
+class Written:
+    """The FS_GCS_TIMEOUT the server last wrote on a vehicle, and the clock rate it was for."""
+
+    timeout_s: float
+    """[s, vehicle clock]."""
+    rate: float
+    """Vehicle seconds per wall second."""
+
+
+def timeout_for(timeout_s: float, rate: float | None) -> float:
+    """FS_GCS_TIMEOUT [s, vehicle] lasting ``timeout_s`` wall seconds at ``rate`` (None: 1)."""
+    low, high = TIMEOUT_RANGE_S
+    return round(min(max(timeout_s * max(rate or 1.0, 1.0), low), high), 1)
+
+
+def timeout_now(timeout_s: float, rate: float, written: float) -> float | None:
+    """The FS_GCS_TIMEOUT to write now at ``rate``; None while ``written`` still fits.
+
+    Too short a timeout sends the vehicle home between heartbeats, so any real excess
+    is rewritten; a long one only delays the failsafe, so it waits for a halving.
+    """
+    needed = timeout_for(timeout_s, rate)
+    if needed > written * RAISE_ABOVE or needed < written * LOWER_BELOW:
+        return needed
+    return None
+
+
+def _rate(state: VehicleState | None) -> float | None:
+    """The recent clock rate, else the one since the anchor (telemetry that paused)."""
+    if state is None:
+        return None
+    recent = state.recent_clock_rate()
+    return recent if recent is not None else state.clock_rate()
 
 
 class FailsafeGuard:
@@ -44,24 +93,29 @@ class FailsafeGuard:
         system_id: int,
         action: str,
         timeout_s: float,
+        heartbeat_s: float = 0.25,
     ) -> None:
         self.params = params
         self.registry = registry
         self.system_id = system_id
         self.action = action
         self.timeout_s = timeout_s
+        self.heartbeat_s = heartbeat_s
+        """The server's heartbeat period [s, wall] (``server.app.HEARTBEAT_PERIOD_S``)."""
+        self.written: dict[int, Written] = {}
+        """Per armed vehicle, the timeout written last (never the values saved to restore)."""
+        self._warned: set[int] = set()
 
-    async def vehicle_timeout_s(self, sysid: int) -> float:
-        """The FS_GCS_TIMEOUT to write: ``timeout_s`` wall seconds on the vehicle's clock."""
+    async def vehicle_timeout_s(self, sysid: int) -> tuple[float, float]:
+        """The FS_GCS_TIMEOUT to write, ``timeout_s`` wall seconds on the vehicle's clock,
+        and the clock rate it is for (1 when telemetry is too short to tell)."""
         rate = None
         for _ in range(int(RATE_WAIT_S / 0.1)):
-            state = self.registry.vehicles.get(sysid)
-            rate = state.clock_rate() if state is not None else None
+            rate = _rate(self.registry.vehicles.get(sysid))
             if rate is not None:
                 break
             await asyncio.sleep(0.1)
-        low, high = TIMEOUT_RANGE_S
-        return round(min(max(self.timeout_s * max(rate or 1.0, 1.0), low), high), 1)
+        return timeout_for(self.timeout_s, rate), rate or 1.0
 
     async def arm(self, sysid: int, saved: Saved | None = None) -> tuple[Saved, str]:
         """Set the failsafe on ``sysid``; returns the values to restore and what was done.
@@ -69,10 +123,13 @@ class FailsafeGuard:
         ``saved``: values kept from an earlier arming (a resumed mission): the vehicle
         still holds the server's values then, which must not be taken for its own.
         """
+        self.written.pop(sysid, None)
+        self._warned.discard(sysid)
+        timeout, rate = await self.vehicle_timeout_s(sysid)
         want = {
             "SYSID_MYGCS": float(self.system_id),
             "FS_GCS_ENABLE": float(ACTIONS[self.action]),
-            "FS_GCS_TIMEOUT": await self.vehicle_timeout_s(sysid),
+            "FS_GCS_TIMEOUT": timeout,
         }
         current = {name: await self.params.read(sysid, name) for name in NAMES}
         keep = saved or {n: {"value": p.value, "type": p.param_type} for n, p in current.items()}
@@ -82,12 +139,48 @@ class FailsafeGuard:
             if before.value != want[name]:
                 await self.params.set(sysid, name, want[name], before.param_type)
             changes.append(f"{name} {before.value:g}->{want[name]:g}")
-        return keep, f"{self.action.upper()} after {want['FS_GCS_TIMEOUT']:g} s: " + ", ".join(
-            changes
-        )
+        self.written[sysid] = Written(timeout, rate)
+        return keep, f"{self.action.upper()} after {timeout:g} s: " + ", ".join(changes)
+
+    async def follow(self, sysid: int, saved: Saved) -> list[tuple[str, str]]:
+        """Rewrite ``sysid``'s FS_GCS_TIMEOUT if its clock rate moved past the written one.
+
+        Returns the events to record, as (kind, detail): ``failsafe_updated`` for a
+        rewrite, ``failsafe_short`` (once per arming) when even ArduCopter's longest
+        timeout lasts under ``SHORT_BEATS`` heartbeats of wall time. ``saved`` gives the
+        parameter's type only; it is never changed. Nothing for a vehicle not armed here.
+        """
+        written = self.written.get(sysid)
+        state = self.registry.vehicles.get(sysid)
+        rate = state.recent_clock_rate() if state is not None else None
+        if written is None or rate is None:
+            return []
+        events = []
+        new = timeout_now(self.timeout_s, rate, written.timeout_s)
+        if new is not None:
+            kind = int(saved["FS_GCS_TIMEOUT"]["type"])
+            await self.params.set(sysid, "FS_GCS_TIMEOUT", new, kind)
+            self.written[sysid] = Written(new, rate)
+            detail = (
+                f"FS_GCS_TIMEOUT {written.timeout_s:g} -> {new:g} s "
+                f"(clock {written.rate:.1f}x -> {rate:.1f}x)"
+            )
+            log.info("vehicle %d: %s", sysid, detail)
+            events.append(("failsafe_updated", detail))
+        longest = TIMEOUT_RANGE_S[1] / rate
+        if longest < SHORT_BEATS * self.heartbeat_s and sysid not in self._warned:
+            self._warned.add(sysid)
+            detail = (
+                f"clock {rate:.0f}x: FS_GCS_TIMEOUT {TIMEOUT_RANGE_S[1]:g} s lasts "
+                f"{longest:.2f} s of wall time, under {SHORT_BEATS} heartbeats"
+            )
+            log.warning("vehicle %d: %s", sysid, detail)
+            events.append(("failsafe_short", detail))
+        return events
 
     async def restore(self, sysid: int, saved: Saved) -> str:
         """Write ``saved`` back (the failsafe first, the watched ground station last)."""
+        self.written.pop(sysid, None)
         done = []
         for name in ("FS_GCS_ENABLE", "FS_GCS_TIMEOUT", "SYSID_MYGCS"):
             if name in saved:

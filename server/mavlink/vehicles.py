@@ -10,6 +10,7 @@ from __future__ import annotations
 import asyncio
 import logging
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -27,6 +28,12 @@ COPTER_MODES = {
 }
 MODE_NUMBERS = {name: number for number, name in COPTER_MODES.items()}
 _NOT_VEHICLES = {mavlink2.MAV_TYPE_GCS, mavlink2.MAV_TYPE_ONBOARD_CONTROLLER}
+CLOCK_WINDOW_S = 3.0
+"""How far back the recent clock rate looks [s, wall]."""
+CLOCK_SAMPLE_S = 0.1
+"""Least wall time between two clock samples kept for the recent rate [s]."""
+CLOCK_SAMPLES = int(CLOCK_WINDOW_S / CLOCK_SAMPLE_S) + 2
+"""Samples kept: enough to span the window whatever the telemetry rate."""
 
 
 @dataclass
@@ -56,8 +63,21 @@ class VehicleState:
     """Wall clock (monotonic) of the latest message [s]."""
     clock_anchor: tuple[float, float] | None = None
     """(wall [s, monotonic], vehicle clock [s]) of the first position since its clock started."""
+    clock_samples: deque[tuple[float, float]] = field(
+        default_factory=lambda: deque(maxlen=CLOCK_SAMPLES)
+    )
+    """(wall [s, monotonic], vehicle clock [s]) of recent positions, ``CLOCK_SAMPLE_S`` apart."""
     position_wall: float = 0.0
     """Wall clock (monotonic) of the latest position [s]."""
+
+    def note_clock(self, wall: float, clock_s: float) -> None:
+        """Record a position's times; a clock gone backwards (a rebooted vehicle) starts over."""
+        if self.clock_anchor is None or clock_s < self.time_s:
+            self.clock_anchor = (wall, clock_s)
+            self.clock_samples.clear()
+        if not self.clock_samples or wall - self.clock_samples[-1][0] >= CLOCK_SAMPLE_S:
+            self.clock_samples.append((wall, clock_s))
+        self.time_s, self.position_wall = clock_s, wall
 
     def clock_rate(self, min_wall_s: float = 0.5) -> float | None:
         """Vehicle seconds per wall second since the anchor (a SITL's speed-up); None: too soon."""
@@ -68,6 +88,22 @@ class VehicleState:
         if elapsed < min_wall_s:
             return None
         return (self.time_s - clock0) / elapsed
+
+    def recent_clock_rate(
+        self, window_s: float = CLOCK_WINDOW_S, min_wall_s: float = 0.5
+    ) -> float | None:
+        """Vehicle seconds per wall second over the last ``window_s`` of wall time.
+
+        Follows a speed-up that changes (a loaded SITL catching up, a new ``--speedup``),
+        which the rate since the anchor averages away. None: under ``min_wall_s`` of samples.
+        """
+        if not self.clock_samples:
+            return None
+        wall1, clock1 = self.clock_samples[-1]
+        wall0, clock0 = next(s for s in self.clock_samples if s[0] >= wall1 - window_s)
+        if wall1 - wall0 < min_wall_s:
+            return None
+        return (clock1 - clock0) / (wall1 - wall0)
 
     def public(self) -> dict[str, object]:
         """The JSON-friendly view served by the API."""
@@ -204,11 +240,7 @@ class VehicleRegistry:
     def _local_position(self, state: VehicleState, msg: mavlink2.MAVLink_message) -> None:
         state.position = ned_to_enu((msg.x, msg.y, msg.z))
         state.velocity = ned_to_enu((msg.vx, msg.vy, msg.vz))
-        state.time_s = msg.time_boot_ms / 1000.0
-        state.position_wall = time.monotonic()
-        anchor = state.clock_anchor
-        if anchor is None or state.time_s < anchor[1]:  # first position, or a rebooted vehicle
-            state.clock_anchor = (state.position_wall, state.time_s)
+        state.note_clock(time.monotonic(), msg.time_boot_ms / 1000.0)
         for event in self._position_events:
             event.set()
 
