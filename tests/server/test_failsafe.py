@@ -7,12 +7,15 @@ clock runs 10x the wall clock, so the timeout written is 10x the setting.
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
+import pytest
 from fastapi.testclient import TestClient
 
 from server.settings import Settings
 from tests.server.conftest import open_client, wait_until
+from tests.server.fake_vehicle import FakeVehicle
 from tests.server.test_executor_faults import _finish
 from tests.server.test_missions_api import _connected, _mission
 
@@ -39,6 +42,54 @@ def test_failsafe_armed_before_flight_and_restored_after(client: TestClient, fle
     kinds = [e["kind"] for e in _events(client, mission_id)]
     assert kinds.count("failsafe_set") == 2 and kinds.count("failsafe_restored") == 2
     assert kinds.index("failsafe_set") < kinds.index("takeoff")
+
+
+UPDATED = re.compile(r"FS_GCS_TIMEOUT ([\d.]+) -> ([\d.]+) s \(clock ([\d.]+)x -> ([\d.]+)x\)")
+
+
+def _timeouts(vehicle: FakeVehicle) -> list[float]:
+    return [value for name, value in vehicle.param_sets if name == "FS_GCS_TIMEOUT"]
+
+
+def test_failsafe_timeout_follows_a_clock_that_speeds_up_mid_mission(
+    client: TestClient, fleet
+) -> None:
+    """Armed at 3x (about 9 s), then the clocks run at 12x: rewritten to 2x that or more
+    (a starved fake may fall short of 12x), and the vehicle's own 5 s restored at the end."""
+    vehicles = fleet(2)
+    for v in vehicles:
+        v.time_scale = 3.0
+    _connected(client, 2)
+    reply = client.post("/api/v1/missions", json=_mission(hold_s=20.0))
+    mission_id = reply.json()["id"]
+
+    def kinds(kind: str) -> list[dict]:
+        return [e for e in _events(client, mission_id) if e["kind"] == kind]
+
+    wait_until(lambda: len(kinds("failsafe_set")) == 2, 20, "both failsafes armed")
+    armed = {v.sysid: _timeouts(v)[-1] for v in vehicles}
+    assert all(6.0 <= t <= 12.0 for t in armed.values()), ("3 s wall at 3x", armed)
+    for v in vehicles:
+        v.time_scale = 12.0
+
+    def raised() -> set[int]:
+        return {
+            e["vehicle_id"] for e in kinds("failsafe_updated")
+            if float(UPDATED.fullmatch(e["detail"])[2]) >= 2 * armed[e["vehicle_id"]]
+        }  # fmt: skip
+
+    wait_until(lambda: raised() == {1, 2}, 20, "both timeouts raised for the faster clock")
+    view = _finish(client, mission_id)
+    assert view["status"] == "completed", view["progress"]
+    for event in kinds("failsafe_updated"):
+        old_s, new_s, old_rate, new_rate = map(float, UPDATED.fullmatch(event["detail"]).groups())
+        assert new_s > old_s * 1.1 or new_s < old_s / 2, event
+        assert new_s == pytest.approx(3.0 * float(new_rate), abs=0.2), event
+    for v in vehicles:
+        sets = _timeouts(v)
+        assert max(sets[:-1]) >= 2 * armed[v.sysid] and sets[-1] == 5.0, sets
+        assert v.params == OWN, "the vehicle's own values restored, not an updated timeout"
+    assert len(kinds("failsafe_restored")) == 2
 
 
 def test_failsafe_off_leaves_the_parameters_alone(settings: Settings, fleet) -> None:
