@@ -100,6 +100,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                 settings.system_id,
                 settings.failsafe_action,
                 settings.failsafe_timeout_s,
+                heartbeat_s=HEARTBEAT_PERIOD_S,
             )
         service = MissionService(
             settings,
@@ -156,9 +157,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
 HEARTBEAT_PERIOD_S = 0.25
 """How often the server heartbeats its vehicles [s, wall]. Four times a second: a vehicle's
-failsafe timeout is written in its own seconds, scaled by its clock rate as measured when it
-was set; a fleet that ran behind its speed-up then (a loaded machine) and catches up later
-sees the timeout shrink in wall time, and a once-a-second heartbeat would miss it."""
+failsafe timeout is written in its own seconds, scaled by its clock rate, and rewritten only
+when the rate re-measured every 1.5 s has moved by over 10 %; a fleet that speeds up in
+between sees the timeout shrink in wall time until then."""
 GCS_HEARTBEAT_EVERY = 4
 """The router's heartbeats to ground stations go out every this many (once a second)."""
 
