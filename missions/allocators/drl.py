@@ -72,16 +72,20 @@ def drl(mission: Mission, *, seed: int = 0, time_limit_s: float | None = None) -
 @register("gmp_drl+lns")
 def gmp_drl_lns(mission: Mission, *, seed: int = 0, time_limit_s: float | None = None,
                 iterations: int | None = None) -> Allocation:
-    """``lns`` started from the GMP-DRL network's decoded plan instead of the game's equilibria."""
-    from missions.allocators.dqn import load_network
-    from missions.allocators.inference import decode
+    """``lns`` started from the GMP-DRL network's plain rollout instead of the game's equilibria.
+
+    The plain rollout, not :func:`missions.allocators.inference.decode`: the
+    search completes the plan itself, and it ended about 1 % lower on
+    ``U + alpha + beta`` from the decoded (complete, lower-utility) start.
+    """
+    from missions.allocators.dqn import load_network, rollout
     from missions.allocators.lns import improve
 
     net = load_network(weights_dir() / "gmp_drl.pt")
     deadline = Deadline(time_limit_s, default_s=5.0, iterations=iterations)
     problem = Problem(mission)
     first = deadline.share(ROLLOUT_SHARE)
-    routes, _, _ = decode(net, problem, first)
+    routes, _ = rollout(net, problem, first)
     deadline.consume(first)
     result = improve(problem, [routes], seed, deadline)
     start = problem.evaluate(routes)
