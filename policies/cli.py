@@ -118,8 +118,11 @@ def _train_controller(args: argparse.Namespace) -> int:
     )
     if args.export:
         try:
+            changed = {k: v for k, v in (("gate", args.gate), ("handback", args.handback))
+                       if v is not None}
             meta = export_checkpoint(Path(args.export), ship=args.ship, command=command_line(),
-                                     best=args.best, evaluate=not args.no_eval)
+                                     best=args.best, evaluate=not args.no_eval,
+                                     action=changed or None)
         except FileNotFoundError as exc:
             print(f"swarmlink train controller: error: {exc}", file=sys.stderr)
             return 2
@@ -156,8 +159,8 @@ def _train_controller(args: argparse.Namespace) -> int:
         shield=args.shield,
         init_from=args.init_from,
         init_policy=args.init_policy,
-        gate=args.gate,
-        handback=args.handback,
+        gate=args.gate or 0.0,
+        handback=args.handback or 0.0,
     )
     run_dir = Path(args.resume) if args.resume else Path(args.out)
     try:
@@ -260,16 +263,18 @@ def add_train_subcommands(kinds: argparse._SubParsersAction) -> None:  # type: i
         "into a neighbour"
     )
     p.add_argument(
-        "--gate", type=float, default=0.0, metavar="NEAR_MISSES", help="traffic gate: the "
+        "--gate", type=float, default=None, metavar="NEAR_MISSES", help="traffic gate: the "
         "correction applies in full while another vehicle is (or within 2 s will be) closer "
         "than this many near-miss distances and fades out at twice that, so a vehicle alone "
-        "flies the action base exactly; 0 applies it everywhere"
+        "flies the action base exactly; 0 (default) applies it everywhere; with --export, "
+        "replaces the trained value (recorded in the metadata)"
     )
     p.add_argument(
-        "--handback", type=float, default=0.0, metavar="NEAR_MISSES", help="hand-back "
+        "--handback", type=float, default=None, metavar="NEAR_MISSES", help="hand-back "
         "distance: while another vehicle is (or within 2 s will be) closer than this many "
         "near-miss distances the correction fades out, gone at one near-miss distance, so "
-        "the action base resolves the conflict; 0 turns it off"
+        "the action base resolves the conflict; 0 (default) turns it off; with --export, "
+        "replaces the trained value (recorded in the metadata)"
     )
     p.add_argument(
         "--init-policy", metavar="POLICY", default=None, help="start the actor and the "

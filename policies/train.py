@@ -590,7 +590,8 @@ def _initialised_model(cfg: TrainConfig, venv: VehicleVecEnv,
 
 
 def export_checkpoint(run_dir: Path, ship: bool = False, command: str | None = None,
-                      evaluate: bool = True, best: bool = False) -> dict[str, Any]:
+                      evaluate: bool = True, best: bool = False,
+                      action: dict[str, float] | None = None) -> dict[str, Any]:
     """Export the latest checkpoint of ``run_dir`` (or, with ``best``, its best periodic
     evaluation) as a policy, and optionally ship it.
 
@@ -618,6 +619,9 @@ def export_checkpoint(run_dir: Path, ship: bool = False, command: str | None = N
             vecnorm = pickle.load(f)
         policy = export_policy(model, vecnorm, cfg)
         steps, selected = int(model.num_timesteps), "the latest checkpoint"
+    trained_action = asdict(policy.action_spec)
+    if action:
+        policy.action_spec = replace(policy.action_spec, **action)
     started_by = run_dir / "command.txt"
     meta = {
         "command": (started_by.read_text().strip() if started_by.is_file()
@@ -630,6 +634,8 @@ def export_checkpoint(run_dir: Path, ship: bool = False, command: str | None = N
         "config": asdict(cfg),
         "wall_time_s": state.get("wall_time_s"),
         "exported_from": "checkpoint",
+        "action_changed_at_export": ({"trained_with": trained_action, "changed": action}
+                                     if action else None),
         "evaluation": ({"ppo": evaluate_policy(policy), "guidance": evaluate_policy(None),
                         "orca": evaluate_policy("orca"),
                         "note": "fixed scenarios of policies.train.eval_scenarios, flown at "

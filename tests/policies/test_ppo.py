@@ -113,6 +113,9 @@ def test_orca_based_training_starts_at_orca_and_ships_its_base(tmp_path: Path) -
     assert exported["steps"] == 64 and exported["steps_trained"] == meta["steps"]
     assert "best periodic evaluation" in exported["selected"]
     assert load_policy(tmp_path / "policy" / "ppo_swarm").action_spec.base == "orca"
+    changed = export_checkpoint(tmp_path, evaluate=False, action={"handback": 2.5})
+    assert changed["action_changed_at_export"]["trained_with"]["handback"] == 0.0
+    assert load_policy(tmp_path / "policy" / "ppo_swarm").action_spec.handback == 2.5
     meta_file = tmp_path / "policy" / "ppo_swarm.json"
     bad = json.loads(meta_file.read_text())
     bad["action"]["base"] = "rvo"
