@@ -1,12 +1,13 @@
 """Every swarm controller, classical and learned, behind one interface.
 
 The server picks a controller by name and calls it once per control tick
-with the whole fleet (`policies.base.Controller`): ``guidance`` (straight at
-the waypoint), ``orca`` (guidance corrected by reciprocal velocity
-obstacles, the server's default), ``ppo`` (the shipped PPO policy's learned
-correction, flown as it was trained) and ``ppo-shielded`` (the same policy's
-set-points passed through ORCA again as a safety shield, to measure what a
-shield costs a policy that was not trained behind one).
+with the whole fleet (`policies.base.Controller`): ``ppo`` (the server's
+default: the shipped PPO policy's learned correction to ORCA, applied in
+traffic and handed back to ORCA when a conflict is near), ``orca`` (guidance
+corrected by reciprocal velocity obstacles), ``guidance`` (straight at the
+waypoint) and ``ppo-shielded`` (the policy's set-points passed through ORCA
+again as a safety shield, to measure what a shield costs a policy that was
+not trained behind one).
 Training, evaluation and benchmarks of them live here too; this package
 imports `sitl` and `missions`, never `server`.
 """
@@ -17,7 +18,7 @@ from pathlib import Path
 
 from policies.base import Controller, FleetObservation
 
-CONTROLLERS = ("orca", "ppo", "guidance", "ppo-shielded")
+CONTROLLERS = ("ppo", "orca", "guidance", "ppo-shielded")
 """Names `make_controller` knows, the server's default first."""
 
 REPORT_ORDER = ("guidance", "orca", "ppo", "ppo-shielded")
@@ -28,9 +29,9 @@ PPO_CONTROLLERS: dict[str, bool | None] = {"ppo": None, "ppo-shielded": True}
 (None: as the policy file says, that is, as it was trained)."""
 
 CONTROLLER_HELP = (
-    "orca = guidance corrected by reciprocal velocity obstacles; ppo = the shipped learned "
-    "policy (a correction to ORCA's velocity); ppo-shielded = the same policy with its "
-    "set-points passed through ORCA again; guidance = straight lines "
+    "ppo = the shipped learned policy (a correction to ORCA's velocity in traffic); orca = "
+    "guidance corrected by reciprocal velocity obstacles; ppo-shielded = the same policy "
+    "with its set-points passed through ORCA again; guidance = straight lines "
     "(see benchmarks/controller)"
 )
 """What the names mean, for every command line that offers them."""

@@ -2,7 +2,8 @@
 
 The crossing mission sends six vehicles in a row each to the point mirrored
 across the row, so every path crosses every other near the middle: the
-guidance law flies them through each other, ORCA keeps them apart.
+guidance law flies them through each other, ORCA and the shipped policy keep
+them apart.
 """
 
 from __future__ import annotations
@@ -18,15 +19,12 @@ from tests.e2e.conftest import Stack
 from tests.e2e.test_waypoint_mission import fly, fly_to_the_end
 
 EXAMPLES = Path(missions.__file__).parent / "examples"
-BOX_SIDE_M = 0.4
-"""Side of the 1.5 kg quad's square collision box [m]: two level quads whose centres are
-closer than this overlap, whatever their headings (each box holds a 0.2 m radius disc)."""
 
 
 @pytest.fixture
 def controller(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -> Iterator[str]:
     """The server's controller, set through its environment before the stack starts."""
-    name = getattr(request, "param", "orca")
+    name = getattr(request, "param", "ppo")
     monkeypatch.setenv("SWARMLINK_CONTROLLER", name)
     yield name
 
@@ -34,24 +32,15 @@ def controller(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) 
 @pytest.mark.slow
 @pytest.mark.parametrize("controller", ["orca", "ppo"], indirect=True)
 def test_example_mission(controller: str, stack: Stack) -> None:
-    """The default controller (orca) keeps every pair apart; the shipped policy finishes
-    with no collision.
-
-    The policy has flown this mission with none closer than 4.0 m, but in benchmark swaps
-    it comes within the near-miss distance (benchmarks/controller), so it is held to the
-    distance below which two level quads' collision boxes overlap.
-    """
+    """The default controller (the shipped policy) and ORCA keep every pair apart."""
     mission = json.loads((EXAMPLES / "waypoints_6x20.json").read_text())
     with stack.client(10) as client:
         view = fly(stack, client, mission)
     results = view["results"]
     assert results["controller"] == controller and results["tasks_done"] == 20
     assert results["near_miss_m"] == 1.5 and results["min_separation_m"] is not None
-    if controller == "orca":
-        assert results["near_misses"] == 0, results
-        assert results["min_separation_m"] >= 1.5, results
-    else:
-        assert results["min_separation_m"] > BOX_SIDE_M, results
+    assert results["near_misses"] == 0, results
+    assert results["min_separation_m"] >= 1.5, results
 
 
 CROSSING_SPEEDUP = 4.0
@@ -65,12 +54,10 @@ delay of the server process was a 0.5 m error and one pair came inside 1.5 m."""
 @pytest.mark.parametrize("stack", [(6, CROSSING_SPEEDUP)], indirect=True)
 @pytest.mark.parametrize("controller", ["orca", "guidance", "ppo"], indirect=True)
 def test_crossing_paths(controller: str, stack: Stack) -> None:
-    """ORCA and the policy finish the crossing; guidance flies vehicles into each other.
+    """ORCA and the policy finish the crossing apart; guidance flies vehicles into each other.
 
-    ORCA keeps the vehicles apart. The shipped PPO policy is held to finishing without
-    a collision (it has crossed with none closer than 1.56 m, just outside the near-miss
-    distance). Without avoidance the paths meet: vehicles that touch are crashed by the
-    SITL (disarmed), and the server reports them lost and the mission failed.
+    Without avoidance the paths meet: vehicles that touch are crashed by the SITL
+    (disarmed), and the server reports them lost and the mission failed.
     """
     mission = json.loads((EXAMPLES / "crossing_6.json").read_text())
     with stack.client(10) as client:
@@ -87,8 +74,5 @@ def test_crossing_paths(controller: str, stack: Stack) -> None:
         return
     assert view["status"] == "completed", (view["progress"], stack.logs())
     assert results["tasks_done"] == 6
-    if controller == "orca":
-        assert results["near_misses"] == 0, results
-        assert results["min_separation_m"] >= results["near_miss_m"], results
-    else:
-        assert results["min_separation_m"] > BOX_SIDE_M, results
+    assert results["near_misses"] == 0, results
+    assert results["min_separation_m"] >= results["near_miss_m"], results

@@ -26,7 +26,7 @@ def test_live_names_the_fleet_and_no_mission_before_any(client: TestClient, flee
     wait_until(lambda: len(_events(client)[0]["vehicles"]) == 2, 10, "two vehicles")
     (event,) = _events(client)
     assert event["mission"] is None
-    assert event["controller"] == "orca"
+    assert event["controller"] == "ppo"
     assert [v["id"] for v in event["vehicles"]] == [1, 2]
     assert all(v["connected"] and len(v["position"]) == 3 for v in event["vehicles"])
 
