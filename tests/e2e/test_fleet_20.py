@@ -2,15 +2,13 @@
 
 At this size a loaded machine delays COMMAND_ACKs past a one-second wall-clock
 wait; the take-off retried into a vehicle already climbing was rejected and its
-tasks lost. The suite flies it at ``--speedup 10``; the as-fast-as-possible run
-(``--speedup 0``) costs twice as long on two cores and runs when
-``SWARMLINK_E2E_HEAVY=1`` is set.
+tasks lost. The suite flies it at ``--speedup 10`` and as fast as possible
+(``--speedup 0``, about 25 s on two cores).
 """
 
 from __future__ import annotations
 
 import json
-import os
 import random
 import re
 import socket
@@ -41,19 +39,7 @@ def fleet_mission(seed: int = 20) -> dict[str, object]:
 
 @pytest.mark.slow
 @pytest.mark.timeout(400)
-@pytest.mark.parametrize(
-    "speedup",
-    [
-        10.0,
-        pytest.param(
-            0.0,
-            marks=pytest.mark.skipif(
-                os.environ.get("SWARMLINK_E2E_HEAVY") != "1",
-                reason="heavy: set SWARMLINK_E2E_HEAVY=1",
-            ),
-        ),
-    ],
-)
+@pytest.mark.parametrize("speedup", [10.0, 0.0])
 def test_twenty_vehicles_sixty_waypoints_every_task_done(tmp_path: Path, speedup: float) -> None:
     mission = tmp_path / "fleet20.json"
     mission.write_text(json.dumps(fleet_mission()))
