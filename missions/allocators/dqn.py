@@ -14,6 +14,8 @@ with a target network ``theta^-`` synchronised every few episodes.
 from __future__ import annotations
 
 import json
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -46,11 +48,16 @@ class QNetwork(nn.Module):
         return q.masked_fill(~mask, -torch.inf)
 
 
-def greedy(net: QNetwork, obs: Observation) -> int:
-    """The admissible vehicle with the highest Q-value."""
+def q_values(net: QNetwork, obs: Observation) -> np.ndarray:
+    """(vehicles,) Q-values of one observation (masked vehicles as the network masks them)."""
     with torch.no_grad():
         q = net(torch.from_numpy(obs.features)[None], torch.from_numpy(obs.mask)[None])
-    return int(torch.argmax(q[0]))
+    return q[0].numpy()
+
+
+def greedy(net: QNetwork, obs: Observation) -> int:
+    """The admissible vehicle with the highest Q-value."""
+    return int(np.argmax(q_values(net, obs)))
 
 
 @lru_cache(maxsize=8)
@@ -78,18 +85,29 @@ def rollout(net: QNetwork, problem: Problem,
     chain order (:func:`missions.allocators.insertion.append_rest`).
     """
     env = AllocationEnv(problem)
+    with inference_mode():
+        while not env.done:
+            if deadline is not None and deadline.timed_out():
+                append_rest(problem, env.routes, env.order[env.cursor:], "utility")
+                break
+            env.step(greedy(net, env.observe()))
+    return env.routes, env.undone
+
+
+@contextmanager
+def inference_mode() -> Iterator[None]:
+    """No gradients and one torch thread while a plan is decoded (the previous count after).
+
+    The forward passes are tiny; more threads on a busy machine made each one take
+    milliseconds.
+    """
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
         with torch.no_grad():
-            while not env.done:
-                if deadline is not None and deadline.timed_out():
-                    append_rest(problem, env.routes, env.order[env.cursor:], "utility")
-                    break
-                env.step(greedy(net, env.observe()))
+            yield
     finally:
         torch.set_num_threads(threads)
-    return env.routes, env.undone
 
 
 class ReplayBuffer:

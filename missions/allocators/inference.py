@@ -35,10 +35,9 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
-import torch
 
 from missions.allocators.budget import Deadline
-from missions.allocators.dqn import QNetwork
+from missions.allocators.dqn import QNetwork, inference_mode, q_values
 from missions.allocators.insertion import append_rest, candidates
 from missions.allocators.mdp import AllocationEnv
 from missions.evaluate import Problem, Routes
@@ -98,21 +97,14 @@ def decode_pass(net: QNetwork, problem: Problem, first: list[int],
         env.reset()
     reach = Reach(problem)
     reach.refresh(env.routes)
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
-        with torch.no_grad():
-            while not env.done:
-                if deadline is not None and deadline.timed_out():
-                    append_rest(problem, env.routes, env.order[env.cursor:], "utility")
-                    return env.routes, env.undone, []
-                obs = env.observe()
-                q = net(torch.from_numpy(obs.features)[None], torch.from_numpy(obs.mask)[None])
-                vehicle = pick(q[0].numpy(), choice_losses(env, reach))
-                env.step(vehicle)
-                reach.refresh(env.routes, [vehicle])
-    finally:
-        torch.set_num_threads(threads)
+    with inference_mode():
+        while not env.done:
+            if deadline is not None and deadline.timed_out():
+                append_rest(problem, env.routes, env.order[env.cursor:], "utility")
+                return env.routes, env.undone, []
+            vehicle = pick(q_values(net, env.observe()), choice_losses(env, reach))
+            env.step(vehicle)
+            reach.refresh(env.routes, [vehicle])
     repaired = repair(problem, env.routes, deadline, budget)
     undone = {j: why for j, why in env.undone.items() if j not in repaired}
     return env.routes, undone, repaired
