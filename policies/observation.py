@@ -113,7 +113,7 @@ class ActionSpec:
         nearest = predicted_nearest(obs)
         scale = np.ones(len(obs))
         if self.gate > 0.0:
-            scale *= np.clip(2.0 - nearest / (self.gate * near_miss_m), 0.0, 1.0)
+            scale *= _gate(nearest, self.gate * near_miss_m)
         if self.handback > 1.0:
             scale *= np.clip((nearest - near_miss_m) / ((self.handback - 1.0) * near_miss_m),
                              0.0, 1.0)
@@ -169,7 +169,12 @@ def traffic_gate(obs: FleetObservation, radius_m: float,
                  horizon_s: float = GATE_HORIZON_S) -> np.ndarray:
     """(N,) in [0, 1]: 1 while the nearest (now or within ``horizon_s``, at constant
     velocities) other airborne vehicle is within ``radius_m``, 0 beyond twice that."""
-    return np.clip(2.0 - predicted_nearest(obs, horizon_s) / radius_m, 0.0, 1.0)
+    return _gate(predicted_nearest(obs, horizon_s), radius_m)
+
+
+def _gate(nearest_m: np.ndarray, radius_m: float) -> np.ndarray:
+    """1 within ``radius_m``, fading linearly to 0 at twice it."""
+    return np.clip(2.0 - nearest_m / radius_m, 0.0, 1.0)
 
 
 @lru_cache(maxsize=8)

@@ -125,10 +125,12 @@ class SwarmSim:
         ap_dt = 1.0 / cfg.autopilot_hz
         self.autopilots = [Autopilot(self.model, ap_dt) for _ in range(n_vehicles)]
         lim = self.model.limits
-        self._accel_xy = (lim.decel_xy_mps2 if cfg.wpnav_accel_mps2 is None
-                          else float(cfg.wpnav_accel_mps2))
-        self._speed_xy = (min(10.0, lim.max_speed_xy_mps) if cfg.wpnav_speed_mps is None
-                          else float(cfg.wpnav_speed_mps))
+        accel = lim.decel_xy_mps2 if cfg.wpnav_accel_mps2 is None else cfg.wpnav_accel_mps2
+        speed = (min(10.0, lim.max_speed_xy_mps) if cfg.wpnav_speed_mps is None
+                 else cfg.wpnav_speed_mps)
+        # As `Target` takes them: None is no limit.
+        self._accel_xy = None if math.isinf(accel) else float(accel)
+        self._speed_xy = None if math.isinf(speed) else float(speed)
         for i in range(n_vehicles):
             self.world.add_vehicle(self.model, (3.0 * i, 0.0, 0.0))
         self._uids = {self.world.body_id(i): i for i in range(n_vehicles)}
@@ -185,10 +187,8 @@ class SwarmSim:
         """Fly one control tick with one ENU velocity set-point [m/s] per vehicle."""
         v = np.nan_to_num(np.asarray(velocity_setpoints, dtype=float), nan=0.0, posinf=0.0,
                           neginf=0.0)
-        speed = None if math.isinf(self._speed_xy) else self._speed_xy
-        accel = None if math.isinf(self._accel_xy) else self._accel_xy
-        targets = [Target(velocity=(float(a), float(b), float(c)), max_speed_xy=speed,
-                          max_accel_xy=accel) for a, b, c in v]
+        targets = [Target(velocity=(float(a), float(b), float(c)), max_speed_xy=self._speed_xy,
+                          max_accel_xy=self._accel_xy) for a, b, c in v]
         world, aps = self.world, self.autopilots
         ap_dt = 1.0 / self.config.autopilot_hz
         for k in range(self.autopilot_per_tick):
