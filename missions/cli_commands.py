@@ -11,12 +11,13 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import shlex
 import sys
 from pathlib import Path
 
 from missions.allocators import allocate, allocator_names
-from missions.scenarios import load_mission
+from missions.scenarios import SCALES, load_mission
 
 
 def cmd_allocators() -> str:
@@ -117,8 +118,16 @@ def add_subcommands(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_allocate)
 
 
+def _log_progress() -> None:
+    """Training runs for minutes to hours: show its episode log lines on stderr."""
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s",
+                        datefmt="%H:%M:%S")
+
+
 def _convergence(args: argparse.Namespace) -> int:
     from missions.convergence import merge, run_convergence
+
+    _log_progress()
 
     argv = sys.argv[1:3] == ["bench", "convergence"] and sys.argv[1:]
     command = shlex.join(["swarmlink", *argv]) if argv else shlex.join([
@@ -158,11 +167,17 @@ def add_bench_subcommands(kinds: argparse._SubParsersAction) -> None:
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=_bench)
     p = kinds.add_parser("convergence",
-                         help="drl and gmp_drl training curves on one scale (the paper's study)")
-    p.add_argument("--out", default="benchmarks/allocation")
-    p.add_argument("--seeds", type=int, default=5)
-    p.add_argument("--episodes", type=int, default=2000)
-    p.add_argument("--scale", default="large")
+                         help="drl and gmp_drl training curves on one scale (the paper's study)",
+                         description="Train drl and gmp_drl on the scale's paper scenario, one "
+                                     "run per seed, and write convergence.json, .md and .png "
+                                     "(reward per episode, episodes to converge, final reward). "
+                                     "Seeds can run in separate processes (--first-seed) and "
+                                     "be joined with --merge.")
+    p.add_argument("--out", default="benchmarks/allocation", help="output directory")
+    p.add_argument("--seeds", type=int, default=5, help="number of seeds (runs per method)")
+    p.add_argument("--episodes", type=int, default=2000, help="training episodes per run")
+    p.add_argument("--scale", default="large", choices=list(SCALES),
+                   help="the paper scale to train on")
     p.add_argument("--first-seed", type=int, default=0, help="seed of the first run")
     p.add_argument("--merge", nargs="+", metavar="JSON",
                    help="instead of training, merge these convergence.json files into --out")
@@ -178,6 +193,7 @@ def _train(args: argparse.Namespace) -> int:
     except ValueError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
+    _log_progress()
     argv = sys.argv[1:3] == ["train", "allocator"] and sys.argv[1:]
     command = shlex.join(["swarmlink", *argv]) if argv else train_command(args)
     meta = train_allocator(args.method, Path(args.out), config, args.scales,

@@ -201,7 +201,7 @@ def choice_losses(env: AllocationEnv, reach: Reach) -> dict[int, int]:
     j, pending = env.current, pending_mask(env)
     support = reach.fits.sum(axis=0)
     out: dict[int, int] = {}
-    for i, (pos, _) in env._current_options().items():  # the mask's slots, cached
+    for i, (pos, _) in env.current_options().items():
         route = env.routes[i]
         route.insert(pos, j)
         try:

@@ -147,7 +147,8 @@ class AllocationEnv:
                     break
         return best
 
-    def _current_options(self) -> dict[int, Option]:
+    def current_options(self) -> dict[int, Option]:
+        """The admissible vehicles for the current task and their best slots, cached per cursor."""
         if self._cache[0] != self.cursor:
             self._cache = (self.cursor, self.options(self.current))
         return self._cache[1]
@@ -155,7 +156,7 @@ class AllocationEnv:
     def mask(self) -> np.ndarray:
         """The admissible vehicles for the current task."""
         ok = np.zeros(self.p.n_vehicles, dtype=bool)
-        ok[list(self._current_options())] = True
+        ok[list(self.current_options())] = True
         return ok
 
     def reason(self, j: int) -> str:
@@ -192,7 +193,7 @@ class AllocationEnv:
         """Leave undone every task from the cursor on that no vehicle can take."""
         self._cache = (-1, {})
         skipped = 0
-        while not self.done and not self._current_options():
+        while not self.done and not self.current_options():
             self.undone[self.current] = self.reason(self.current)
             self.cursor += 1
             skipped += 1
@@ -201,7 +202,7 @@ class AllocationEnv:
     def observe(self) -> Observation:
         """Feature rows and mask for the current task."""
         p, j, now = self.p, self.current, self.current_eval
-        opts = self._current_options()
+        opts = self.current_options()
         v = p.n_vehicles
         mask = self.mask()
         raw = np.zeros((v, 3))
@@ -264,7 +265,7 @@ class AllocationEnv:
     def step(self, action: int) -> float:
         """Give the current task to vehicle ``action``; returns ``R_t``."""
         p, j = self.p, self.current
-        opts = self._current_options()
+        opts = self.current_options()
         if action not in opts:
             raise ValueError(f"vehicle index {action} is masked for task {p.specs[j].id}")
         pos, e = opts[action]
