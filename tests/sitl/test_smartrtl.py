@@ -3,14 +3,15 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator
+import random
+from collections.abc import Iterator, Sequence
 
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as M
 
-from sitl.autopilot import Target
+from sitl.autopilot import Target, Vec3
 from sitl.copter import LandedState, Mode, Result
-from sitl.smartrtl import SAVE_HZ, SmartPath
+from sitl.smartrtl import SAVE_HZ, SIMPLIFY_EPSILON_SHARE, SIMPLIFY_EVERY, SmartPath
 from tests.sitl.sim_harness import Sim
 from tests.sitl.test_failsafe import heartbeats_from
 
@@ -48,9 +49,134 @@ def test_a_loop_back_to_an_older_point_is_cut() -> None:
 def test_a_full_path_is_given_up() -> None:
     path = SmartPath()
     path.start((0.0, 0.0, 0.0), 2.0, 3, 0.0)
-    texts = [path.sample((5.0 * k, 0.0, 0.0), float(k)) for k in range(1, 4)]
+    zig_zag = [(5.0 * k, 3.0 * (-1) ** k, 0.0) for k in range(1, 4)]  # nothing to simplify
+    texts = [path.sample(point, float(k)) for k, point in enumerate(zig_zag, start=1)]
     assert texts == [None, None, "SmartRTL deactivated: buffer full"]
     assert not path.active and path.pop() is None
+
+
+HOME: Vec3 = (0.0, 0.0, 10.0)
+EPSILON_M = SIMPLIFY_EPSILON_SHARE * 2.0  # at SRTL_ACCURACY 2 m
+
+
+def offer(path: SmartPath, points: Sequence[Vec3], after_s: float = 0.0) -> list[str | None]:
+    """Each point one second after the last (from `after_s`), so every one is sampled."""
+    return [path.sample(point, after_s + k) for k, point in enumerate(points, start=1)]
+
+
+def off_path_m(point: Vec3, polyline: Sequence[Vec3]) -> float:
+    """Distance from `point` to the nearest leg of `polyline` [m]."""
+    best = math.inf
+    for a, b in zip(polyline, polyline[1:], strict=False):
+        ab = [b[i] - a[i] for i in range(3)]
+        length2 = sum(c * c for c in ab)
+        t = 0.0 if length2 == 0.0 else sum((point[i] - a[i]) * ab[i] for i in range(3)) / length2
+        foot = [a[i] + min(max(t, 0.0), 1.0) * ab[i] for i in range(3)]
+        best = min(best, math.dist(point, foot))
+    return best
+
+
+def straight_leg(rng: random.Random, start: Vec3, step: Vec3, n: int) -> list[Vec3]:
+    """`n` points `step` apart from `start`, each up to 0.3 m off the line (so all are kept)."""
+    legs = []
+    for k in range(1, n + 1):
+        x, y, z = (a + k * d + (rng.uniform(-0.3, 0.3) if d == 0.0 else 0.0)
+                   for a, d in zip(start, step, strict=True))  # fmt: skip
+        legs.append((x, y, z))
+    return legs
+
+
+def survey_legs() -> dict[str, list[Vec3]]:
+    rng = random.Random(3)
+    east = straight_leg(rng, HOME, (2.0, 0.0, 0.0), 500)
+    return {
+        "straight 2 km": straight_leg(rng, HOME, (2.0, 0.0, 0.0), 1000),
+        "L 1 km + 1 km": east + straight_leg(rng, (1000.0, 0.0, 10.0), (0.0, 2.0, 0.0), 500),
+    }
+
+
+@pytest.mark.parametrize("name", list(survey_legs()))
+def test_straight_legs_are_simplified_and_never_fill_the_path(name: str) -> None:
+    flown = survey_legs()[name]
+    path = SmartPath()
+    path.start(HOME, 2.0, 300, 0.0)
+    assert set(offer(path, flown)) == {None} and path.active
+    assert len(path.points) <= len(flown) // SIMPLIFY_EVERY + 3  # home, one per pass, a corner
+    assert all(point in flown or point == HOME for point in path.points)
+    assert max(off_path_m(point, path.points) for point in flown) <= EPSILON_M + 1e-9
+    if name.startswith("L"):  # the corner stays
+        assert off_path_m((1000.0, 0.0, 10.0), path.points) <= EPSILON_M + 0.3
+
+
+def test_a_curve_keeps_every_dropped_point_within_epsilon() -> None:
+    radius_m, step_rad = 250.0, 2.0 / 250.0  # an orbit flown at 2 m spacing, climbing 0.1 m a point
+    flown = [(radius_m * math.sin(k * step_rad), radius_m * (1.0 - math.cos(k * step_rad)),
+              10.0 + 0.1 * k) for k in range(1, 400)]  # fmt: skip
+    path = SmartPath()
+    path.start(HOME, 2.0, 300, 0.0)
+    assert set(offer(path, flown)) == {None} and path.active
+    assert len(path.points) < len(flown) / 5  # chords of 20 m and more
+    errors = [off_path_m(point, path.points) for point in flown]
+    assert max(errors) <= EPSILON_M + 1e-9
+
+
+def test_the_way_home_after_simplification_runs_from_the_latest_point_to_home() -> None:
+    flown = survey_legs()["L 1 km + 1 km"]
+    path = SmartPath()
+    path.start(HOME, 2.0, 300, 0.0)
+    offer(path, flown)
+    way_home = list(iter(path.pop, None))
+    assert way_home[0] == flown[-1] and way_home[-1] == HOME and path.points == []
+
+
+def test_a_full_path_is_simplified_before_it_is_given_up() -> None:
+    path = SmartPath()
+    path.start(HOME, 2.0, 10, 0.0)  # full long before the first regular pass
+    flown = straight_leg(random.Random(5), HOME, (2.0, 0.0, 0.0), 40)
+    assert set(offer(path, flown)) == {None} and path.active
+    assert path.points[0] == HOME and path.points[-1] == flown[-1] and len(path.points) <= 10
+    assert max(off_path_m(point, path.points) for point in flown) <= EPSILON_M + 1e-9
+
+
+@pytest.mark.parametrize(("bump_m", "kept"), [(1.5, True), (0.9, False)])
+def test_simplification_measures_in_3d(bump_m: float, kept: bool) -> None:
+    path = SmartPath()
+    path.start(HOME, 2.0, 10, 0.0)
+    flown = [(2.0 * k, 0.0, 10.0 + (bump_m if k == 5 else 0.0)) for k in range(1, 11)]
+    offer(path, flown)  # the tenth point fills the path: simplified
+    assert (flown[4] in path.points) is kept  # right above the line: only 3-D sees it
+    assert path.points[0] == HOME and path.points[-1] == flown[-1]
+    assert kept or len(path.points) == 2
+
+
+def test_a_random_path_that_cannot_be_simplified_still_fills_up() -> None:
+    rng = random.Random(11)
+    x, flown = 0.0, []
+    for k in range(1, 400):  # a random zig-zag east: every point a corner, no loop
+        x += rng.uniform(2.5, 6.0)
+        flown.append((x, (-1) ** k * rng.uniform(2.0, 6.0), 10.0 + rng.uniform(-3.0, 3.0)))
+    path = SmartPath()
+    path.start(HOME, 2.0, 300, 0.0)
+    texts = offer(path, flown)
+    assert texts[:299] == [None] * 299 and texts[299] == "SmartRTL deactivated: buffer full"
+    assert set(texts[300:]) == {None} and not path.active and path.pop() is None
+
+
+def test_legs_that_cross_between_samples_are_pruned_when_the_path_is_full() -> None:
+    """Fast flight (10 m between samples): no sample comes near the crossing, the legs do."""
+    east = [(10.0 * k, 3.0 * (-1) ** k) for k in range(1, 11)]
+    north = [(103.0, 12.0), (97.0, 22.0), (103.0, 32.0), (97.0, 42.0)]
+    west = [(90.0, 50.0), (80.0, 44.0), (70.0, 50.0), (62.0, 44.0)]
+    south = [(58.0, 35.0), (52.0, 25.0), (58.0, 15.0), (52.0, 5.0), (58.0, -5.0), (52.0, -15.0)]
+    flown = [(x, y, 10.0) for x, y in east + north + west + south]  # zig-zags: nothing to simplify
+    path = SmartPath()
+    path.start(HOME, 2.0, 23, 0.0)
+    offer(path, flown[:22])
+    assert len(path.points) == 23  # full, and no sample was near an older leg
+    assert offer(path, flown[22:], after_s=22.0) == [None, None] and path.active
+    crossing = path.points[6]  # (52, 5)-(58, -5) crosses (50, -3)-(60, 3) at (55, 0)
+    assert math.dist(crossing, (55.0, 0.0, 10.0)) < 1e-9
+    assert path.points == [HOME, *flown[:5], crossing, *flown[-2:]]
 
 
 @pytest.fixture
