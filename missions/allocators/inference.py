@@ -263,7 +263,7 @@ def _best_chain(problem: Problem, routes: Routes, j: int, budget: Budget,
     allowed = min(EJECT_EVALUATIONS, budget.left)
     for depth in range(EJECT_DEPTH + 1):
         best: tuple[float, Routes] | None = None
-        for trial in ejection_chains(problem, routes, j, depth, frozenset()):
+        for trial in ejection_chains(problem, routes, j, depth, frozenset(), deadline):
             allowed -= 1
             budget.left -= 1
             e = problem.evaluate(trial)
@@ -280,7 +280,8 @@ def _best_chain(problem: Problem, routes: Routes, j: int, budget: Budget,
 
 
 def ejection_chains(problem: Problem, routes: Routes, j: int, depth: int,
-                    frozen: frozenset[int]) -> Iterator[Routes]:
+                    frozen: frozenset[int], deadline: Deadline | None = None
+                    ) -> Iterator[Routes]:
     """Copies of ``routes`` with ``j`` added, moving exactly ``depth`` other tasks.
 
     Depth 0: ``j`` at one of its :data:`EJECT_TOP_K` cheapest range- and
@@ -288,6 +289,8 @@ def ejection_chains(problem: Problem, routes: Routes, j: int, depth: int,
     do ``j``, ``j`` takes its cheapest slot there, and ``k`` is placed with
     depth ``d - 1`` (tasks already moved in this chain stay where they are).
     Range and resources hold on every route yielded; timing is the caller's.
+    Once ``deadline`` has passed nothing more is yielded: between two trials the
+    search can try many removals that yield none (hundreds of vehicles).
     """
     if depth == 0:
         for _, v, pos in candidates(problem, routes, j)[:EJECT_TOP_K]:
@@ -296,6 +299,8 @@ def ejection_chains(problem: Problem, routes: Routes, j: int, depth: int,
             yield trial
         return
     for v in problem.compatible[j]:
+        if deadline is not None and deadline.timed_out():
+            return
         for k in routes[v]:
             if k in frozen:
                 continue
@@ -305,4 +310,4 @@ def ejection_chains(problem: Problem, routes: Routes, j: int, depth: int,
             if slot is None:
                 continue
             trial[v].insert(slot, j)
-            yield from ejection_chains(problem, trial, k, depth - 1, frozen | {j})
+            yield from ejection_chains(problem, trial, k, depth - 1, frozen | {j}, deadline)

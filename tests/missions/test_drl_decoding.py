@@ -10,7 +10,8 @@ from hypothesis import strategies as st
 from missions.allocators import allocate
 from missions.allocators.dqn import QNetwork, load_network, rollout
 from missions.allocators.drl import weights_dir
-from missions.allocators.inference import decode, repair
+from missions.allocators.budget import Deadline
+from missions.allocators.inference import decode, ejection_chains, repair
 from missions.checker import check
 from missions.evaluate import Problem
 from missions.model import Mission, Target, Task, Vehicle
@@ -70,6 +71,15 @@ def test_repair_moves_a_task_out_of_the_way() -> None:
     assert repair(problem, routes) == [1]
     assert routes == [[1], [0]]
     assert problem.evaluate(routes) is not None
+
+
+def test_ejection_chains_stop_once_the_deadline_has_passed() -> None:
+    problem = Problem(_stranding_mission())
+    routes = [[0], []]
+    assert len(list(ejection_chains(problem, routes, 1, 1, frozenset()))) == 1
+    spent = Deadline(1e-9)
+    assert spent.timed_out()
+    assert list(ejection_chains(problem, routes, 1, 1, frozenset(), spent)) == []
 
 
 def test_repair_leaves_an_impossible_task_undone() -> None:
