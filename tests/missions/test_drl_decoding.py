@@ -8,9 +8,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from missions.allocators import allocate
+from missions.allocators.budget import Deadline
 from missions.allocators.dqn import QNetwork, load_network, rollout
 from missions.allocators.drl import weights_dir
-from missions.allocators.budget import Deadline
 from missions.allocators.inference import decode, ejection_chains, repair
 from missions.checker import check
 from missions.evaluate import Problem
