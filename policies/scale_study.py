@@ -15,15 +15,14 @@ import shlex
 import sys
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from tqdm import tqdm
 
 from policies import CONTROLLER_HELP, REPORT_ORDER, make_controller
-from policies.pool import SMALL_BOUND
-from policies.runner import run_episode, summarise
-from policies.scenarios import Scenario, antipodal_scenario, pool_scenario, scaled_bounds
-from policies.sim import SimConfig
+
+if TYPE_CHECKING:
+    from policies.scenarios import Scenario
 
 SIZES = (2, 6, 12, 20, 50)
 SPEED_MPS = {"quad": 4.0, "nano": 2.0}
@@ -32,6 +31,9 @@ SPACING_M = {"quad": 3.0, "nano": 0.8}
 
 def scale_scenarios(n: int, airframe: str, seed: int) -> list[Scenario]:
     """The pool and (for N > 1) the swap of one fleet size and airframe."""
+    from policies.pool import SMALL_BOUND  # the simulation loads only when a study runs
+    from policies.scenarios import antipodal_scenario, pool_scenario, scaled_bounds
+
     stretch = (3.0 if airframe == "quad" else 1.0) * math.sqrt(n / 6.0)
     speed, spacing = SPEED_MPS[airframe], SPACING_M[airframe]
     out = [pool_scenario(n, 3 * n, scaled_bounds(SMALL_BOUND, max(stretch, 0.8)), seed=seed,
@@ -46,6 +48,9 @@ def scale_scenarios(n: int, airframe: str, seed: int) -> list[Scenario]:
 def run_scale_study(out: Path, controllers: list[str], sizes: list[int], seeds: int,
                     airframes: list[str], command: str) -> dict[str, Any]:
     """Fly the study and write its table and JSON to ``out``."""
+    from policies.runner import run_episode
+    from policies.sim import SimConfig
+
     rows = []
     jobs = [(a, n, s) for a in airframes for n in sizes for s in range(seeds)]
     started = time.monotonic()
@@ -76,7 +81,7 @@ def run_scale_study(out: Path, controllers: list[str], sizes: list[int], seeds: 
 
 
 def _summary(rows: list[dict[str, Any]]) -> dict[str, float]:
-    from policies.runner import EpisodeResult
+    from policies.runner import EpisodeResult, summarise
 
     fields = EpisodeResult.__dataclass_fields__
     results = [EpisodeResult(**{k: v for k, v in r.items() if k in fields}) for r in rows]
