@@ -226,17 +226,18 @@ def build_observation(
 
 def _finite(obs: FleetObservation) -> FleetObservation:
     """The observation with every non-finite number replaced by zero."""
-    def clean(a: np.ndarray | None) -> np.ndarray | None:
-        if a is None:
-            return None
+    def clean(a: np.ndarray) -> np.ndarray:
         a = np.asarray(a, dtype=float)
         if np.isfinite(a).all():  # the usual case: no copy
             return a
         return np.nan_to_num(a, nan=0.0, posinf=0.0, neginf=0.0)
+
+    def clean_optional(a: np.ndarray | None) -> np.ndarray | None:
+        return None if a is None else clean(a)
     return replace(
         obs, positions=clean(obs.positions), velocities=clean(obs.velocities),
         targets=clean(obs.targets), max_speed_mps=clean(obs.max_speed_mps),
-        attitudes=clean(obs.attitudes), body_rates=clean(obs.body_rates),
+        attitudes=clean_optional(obs.attitudes), body_rates=clean_optional(obs.body_rates),
         obstacle_positions=clean(obs.obstacle_positions),
         obstacle_velocities=clean(obs.obstacle_velocities))
 

@@ -238,7 +238,7 @@ class WaypointPool:
         """
         done, failed = [], []
         cfg = self.config
-        for v in np.flatnonzero(self.target >= 0):
+        for v in map(int, np.flatnonzero(self.target >= 0)):
             wp = int(self.target[v])
             d = float(np.linalg.norm(positions[v] - self.waypoints[wp]))
             if d <= cfg.radius_m:
@@ -247,7 +247,7 @@ class WaypointPool:
                     self._finish(v, wp, Status.COMPLETED)
                     self.completed[v] += 1
                     self.completed_by[wp] = v
-                    done.append(int(v))
+                    done.append(v)
                 continue
             self._hold[v] = 0
             if d < self._best[v] - 0.1:
@@ -257,7 +257,7 @@ class WaypointPool:
             if timed_out or stagnant:
                 self._finish(v, wp, Status.AVAILABLE)
                 self.failed[v] += 1
-                failed.append(int(v))
+                failed.append(v)
                 if self._fixed or cfg.mode == "mtsp":
                     self._routes[v].insert(0, wp)  # back into its route, to be tried again
         return done, failed
