@@ -174,11 +174,16 @@ class SizeResult:
     """Physics steps per control step."""
 
 
+EPHEMERAL_FIRST_PORT = 32768
+"""Linux's first ephemeral port: blocks stay below it, so a socket bound to port 0 later
+(the ground station's, a client's) cannot land inside a fleet's block."""
+
+
 def free_base_port(n: int) -> int:
-    """A base port with base+1 .. base+n free right now."""
+    """A base port with base+1 .. base+n free right now, below the ephemeral range."""
     rng = random.Random(os.getpid())
     for _ in range(100):
-        base = rng.randrange(20000, 60000 - n)
+        base = rng.randrange(20000, EPHEMERAL_FIRST_PORT - n - 1)
         socks = []
         try:
             for k in range(1, n + 1):
