@@ -2,9 +2,15 @@
 
 The fleet runs as ``python -m sitl --processes K --speedup 0``; the bench's
 ground station flies every vehicle over MAVLink and reads each process's
-clock from its telemetry. Only LOCAL_POSITION_NED is decoded (picked by the
-message id in the MAVLink 2 header), so the bench takes little of the CPU it
-measures. The fleet's real-time factor is its slowest process's: in wall time
+clock from its telemetry. With two processes on a two-core machine the bench
+shares a core with one of them, so it must take little of the CPU it measures:
+while the window runs it reads its socket only every ``_LOOK_EVERY_S`` (the
+kernel drops what overflows the socket's buffer meanwhile, which costs the
+senders nothing more), throws away what waited, and decodes only the
+LOCAL_POSITION_NED (picked by the message id in the MAVLink 2 header) that
+arrives in the next ``_FRESH_S``. Draining every datagram of 50 vehicles at
+about 5x real time took about a tenth of a core, and slowed the process that
+shared its core. The fleet's real-time factor is its slowest process's: in wall time
 as the machine's load allowed, and per CPU second of each process (what it
 reaches on a core of its own, which a shared machine cannot always give).
 """
@@ -30,6 +36,10 @@ from sitl.multiprocess import split
 _LPN = mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED
 _STARTUP_S = 120.0
 """Wall-time bound on start-up and take-off [s]."""
+_LOOK_EVERY_S = 0.2
+"""Wall time between two looks at the fleet's clocks during the window [s]."""
+_FRESH_S = 0.03
+"""How long a look listens after throwing away what waited [s]."""
 
 
 @dataclass
@@ -63,11 +73,18 @@ class _Watch:
         self.seen: dict[int, tuple[float, float, float]] = {}
 
     def update(self) -> None:
+        """Decode every waiting LOCAL_POSITION_NED."""
         now = time.monotonic()
         for data in self.gcs.drain(_is_lpn):
             for msg in self.gcs.mav.parse_buffer(data) or []:
                 if msg.get_type() == "LOCAL_POSITION_NED":
                     self.seen[msg.get_srcSystem()] = (msg.time_boot_ms / 1000.0, -msg.z, now)
+
+    def look(self) -> None:
+        """Drop what waited (old, or cut short by a full buffer); read what comes next."""
+        self.gcs.drain()
+        time.sleep(_FRESH_S)
+        self.update()
 
     def sim_s(self, sysid: int) -> float:
         return self.seen[sysid][0] if sysid in self.seen else 0.0
@@ -136,13 +153,14 @@ def run_processes(n: int, processes: int, cfg: BenchConfig) -> ProcessResult:
         pids = _sim_processes(proc, processes)
         if len(pids) != processes:
             raise RuntimeError(f"expected {processes} simulator processes, found {pids}")
+        watch.look()
         start = {p: watch.seen[p] for p in firsts}
         cpu0 = [_cpu_s(pid) for pid in pids]
         next_point = watch.sim_s(firsts[0]) + POINT_EVERY_S
         while min(watch.sim_s(p) - start[p][0] for p in firsts) < cfg.process_window_s:
             _check_alive(proc, log)
-            time.sleep(0.02)
-            watch.update()
+            time.sleep(_LOOK_EVERY_S)
+            watch.look()
             if watch.sim_s(firsts[0]) >= next_point:
                 next_point += POINT_EVERY_S
                 for sysid in range(1, n + 1):
