@@ -101,17 +101,12 @@ class SmartPath:
     def _cut_loop_to(self, position: Vec3) -> bool:
         """Cut the path back to the oldest stretch `position` is within SRTL_ACCURACY of."""
         pts, acc = self.points, self._accuracy_m
-        acc2, (x, y, _) = acc * acc, position
+        acc2 = acc * acc
         last_checked = len(pts) - 3
         for i in range(last_checked + 1):
             a = pts[i]
             b = pts[i + 1] if i < last_checked else a
-            if (
-                (x + acc < a[0] and x + acc < b[0])
-                or (x - acc > a[0] and x - acc > b[0])
-                or (y + acc < a[1] and y + acc < b[1])
-                or (y - acc > a[1] and y - acc > b[1])
-            ):  # out of reach east or north: a cheap test first
+            if _far_apart(position, position, a, b, acc):  # a cheap test first
                 continue
             closest = _closest_on_segment(position, a, b)
             if _dist2(position, closest) < acc2:
@@ -179,7 +174,7 @@ def _closest_on_segment(p: Vec3, a: Vec3, b: Vec3) -> Vec3:
     if uu <= 0.0:
         return a
     t = ((p[0] - a[0]) * ux + (p[1] - a[1]) * uy + (p[2] - a[2]) * uz) / uu
-    t = min(max(t, 0.0), 1.0)
+    t = _clamp01(t)
     return (a[0] + t * ux, a[1] + t * uy, a[2] + t * uz)
 
 
