@@ -141,7 +141,9 @@ def test_the_router_drops_garbage_spoofs_and_strays_and_caps_its_peers(
         for extra in extras:
             extra.heartbeat()
         counts = ("peers_forgotten", "spoofed", "unroutable", "rejected")
-        wait_until(lambda: all(router.stats[k] for k in counts), 5, f"counts of {counts}")
+        # the extras' heartbeats arrive one by one: wait for the last of them to be counted
+        wait_until(lambda: all(router.stats[k] for k in counts)
+                   and router.stats["peers_forgotten"] >= 2, 5, f"counts of {counts}")
         assert router.stats["peers_forgotten"] >= 2 and len(router.peers) <= 3
         gcs.wait_for(lambda m: (1, 1) in _beats(gcs), 10, "vehicle 1 after all that")
     finally:
