@@ -164,6 +164,13 @@ def build_parser(prog: str = "python -m sitl") -> argparse.ArgumentParser:
         help="sign MAVLink 2 traffic and accept only signed packets: 64 hex digits, or a "
         "passphrase (hashed as MAVProxy's 'signing setup' does)",
     )
+    ap.add_argument(
+        "--relay-fleet",
+        action="store_true",
+        help="every vehicle's port also answers for the rest of its process's fleet (one "
+        "shared port for a ground station); by default each port answers only for its own "
+        "vehicle, as ArduPilot and PX4 SITL instances do",
+    )
     ap.add_argument("--gui", action="store_true", help="open the PyBullet GUI")
     ap.add_argument(
         "--processes",
@@ -207,7 +214,7 @@ def config_from_args(args: argparse.Namespace) -> FleetConfig:
         sysid_start=args.sysid_start, bind_host=args.bind, base_port=args.base_port,
         outputs=outputs, home=args.home, spacing_m=args.spacing,
         physics_hz=args.physics_hz, control_hz=args.control_hz,
-        variant=PhysicsVariant(args.physics), gui=args.gui,
+        variant=PhysicsVariant(args.physics), gui=args.gui, relay=args.relay_fleet,
     )  # fmt: skip
 
 

@@ -86,6 +86,9 @@ class FleetConfig:
     gui: bool = False
     status_period_s: float = 10.0
     """Wall seconds between status log lines."""
+    relay: bool = False
+    """Every vehicle's port also answers for the rest of the fleet (one shared port); off,
+    each port answers only for its own vehicle, as ArduPilot and PX4 SITL instances do."""
 
     @property
     def sysids(self) -> range:
@@ -138,8 +141,8 @@ class Fleet:
         """Clock of `times` [s]; the benchmark uses CPU time, which a busy machine does not
         inflate."""
         self._selector = selectors.DefaultSelector()
-        self.router = FleetRouter()
-        """Any vehicle's socket reaches every vehicle of the fleet (a shared port)."""
+        self.router: FleetRouter | None = FleetRouter() if config.relay else None
+        """With `FleetConfig.relay`, any vehicle's socket reaches every vehicle of the fleet."""
         self._stop = False
         model = MODELS[config.model]
         self.autopilot: BatchAutopilot | None = None
@@ -174,7 +177,8 @@ class Fleet:
             raise FleetError(f"cannot bind udp {cfg.bind_host}:{port} for sysid {sysid}: "
                              f"{exc.strerror or exc}") from exc  # fmt: skip
         self._selector.register(endpoint.sock, selectors.EVENT_READ, endpoint)
-        self.router.add(endpoint)
+        if self.router is not None:
+            self.router.add(endpoint)
         vehicle = SimVehicle(
             sysid, MODELS[cfg.model], self.world, spawn_point(sysid, cfg.spacing_m),
             self.clock.dt,

@@ -41,6 +41,9 @@ class FleetRouter:
     ground-station HEARTBEAT is handed to every vehicle, so each learns the
     sender as a peer (and hears its ground station). This is what a shared
     port needs: a client that talks to one port can address any system id.
+    Opt-in (`FleetConfig.relay`, ``--relay-fleet``): by default each port answers
+    only for its own vehicle, as ArduPilot and PX4 SITL instances do, and packets
+    for another system are filtered.
     """
 
     def __init__(self) -> None:

@@ -47,12 +47,13 @@ class Sitl:
 
 @pytest.fixture
 def sitl(request: pytest.FixtureRequest) -> Iterator[Sitl]:
-    vehicles = getattr(request, "param", 1)
+    param = getattr(request, "param", 1)
+    vehicles, extra = param if isinstance(param, tuple) else (param, [])
     peer = MavlinkPeer(sysid=200)
     base = free_base_port(vehicles)
     cmd = [sys.executable, "-m", "sitl", "-n", str(vehicles), "--speedup", str(SPEEDUP),
            "--base-port", str(base), "--out", f"127.0.0.1:{peer.port}", "--data-dir", "",
-           "--log-level", "WARNING"]  # fmt: skip
+           "--log-level", "WARNING", *extra]  # fmt: skip
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     try:
         for sysid in range(1, vehicles + 1):
@@ -242,9 +243,10 @@ def test_mavproxy_flies_it(sitl: Sitl, tmp_path: Path) -> None:
         mp.close()
 
 
-@pytest.mark.parametrize("sitl", [3], indirect=True)
+@pytest.mark.parametrize("sitl", [(3, ["--relay-fleet"])], indirect=True)
 def test_mavproxy_picks_one_vehicle_of_three_on_a_shared_port(sitl: Sitl, tmp_path: Path) -> None:
-    """Vehicles 1..3 all answer on vehicle 1's port; MAVProxy targets system 2 there."""
+    """With --relay-fleet vehicles 1..3 all answer on vehicle 1's port; MAVProxy targets
+    system 2 there."""
     peer = sitl.peer
     mp = MavProxy(sitl.port(1), tmp_path, target=2)
     try:
