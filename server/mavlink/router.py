@@ -10,13 +10,18 @@ with its own HEARTBEAT.
 Ground-station traffic never touches the server's own link: the router talks
 to the vehicles from a socket of its own (the *uplink*), so a vehicle answers a
 ground station's command or parameter request there, and the server's command
-and parameter waits never see those answers. To make the vehicles stream to
-the uplink before a ground station has asked anything, the router heartbeats
-them through it as component ``MAV_COMP_ID_UDP_BRIDGE`` of the server's system,
-but only while a ground station is live (heard within ``peer_timeout_s``): a
-ground station that listens (udpout) gets the server's HEARTBEAT at once and is
-live once it answers with its own, as QGroundControl and MAVProxy do. Traffic
-the vehicles send here with no live ground station is dropped unparsed.
+and parameter waits never see those answers. The fleet's streams reach the
+ground stations by *forwarding what the server's link already receives* (a tap
+on the link), not by a second telemetry stream from every vehicle: the vehicles
+send nothing more than they send the server. A vehicle that a ground station has
+talked to through the uplink learns the uplink as a peer and streams there too;
+each vehicle packet is forwarded once, whichever socket brought it first
+(MAVLink's per-sender sequence number tells a copy from a new packet).
+
+A ``udpout`` endpoint streams the fleet from the start, without waiting for a
+heartbeat, as MAVProxy ``--out`` and mavlink-router's UDP client endpoints do; a
+ground station that connects to a ``udpin`` endpoint is served once it has been
+heard, and until ``peer_timeout_s`` after it was last heard.
 
 Endpoints use the link's connection strings: ``udpin:HOST:PORT`` listens for
 ground stations that connect (MAVProxy ``--master udpout:...``),
@@ -33,7 +38,7 @@ from __future__ import annotations
 
 import logging
 import time
-from collections import Counter, OrderedDict
+from collections import Counter, OrderedDict, deque
 from dataclasses import dataclass, field
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
@@ -46,10 +51,12 @@ log = logging.getLogger(__name__)
 
 MAX_GCS_PEERS = 16
 """Ground stations the router serves at once."""
+MAX_PEERS_TRACKED = 256
+"""Vehicle components whose recent packets are remembered (beyond: forgotten at once)."""
 MAX_SYSTEMS_PER_PEER = 8
 """System ids remembered per ground-station address (a GCS and a companion or two)."""
-UPLINK_COMPONENT = mavlink2.MAV_COMP_ID_UDP_BRIDGE
-"""Component id of the router's heartbeat to the vehicles."""
+SEEN_PER_SENDER = 64
+"""Recent packets remembered per vehicle component to forward a packet once (of 256 seqs)."""
 
 
 @dataclass
@@ -63,7 +70,7 @@ class GcsPeer:
     last_heard: float = field(default_factory=time.monotonic)
     """Wall clock (monotonic) of its latest message [s]."""
     fixed: bool = False
-    """A udpout endpoint's peer: never forgotten, live only once it has answered."""
+    """A udpout endpoint's peer: never forgotten, always live (streamed to from the start)."""
 
 
 class GroundStationRouter:
@@ -84,19 +91,21 @@ class GroundStationRouter:
         self.stats: Counter[str] = Counter()
         self.mav = mavlink2.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
         """The server's component as ground stations see it."""
-        self.uplink_mav = mavlink2.MAVLink(None, srcSystem=system_id, srcComponent=UPLINK_COMPONENT)
         if key is not None:
             signing.enable(self.mav, key)
-            signing.enable(self.uplink_mav, key)
         self._gcs_parsers = ParserPool(self.stats, key, MAX_GCS_PEERS * 4)
         self._vehicle_parsers = ParserPool(self.stats, key)
         self._endpoints: list[UdpProtocol] = []
         self._uplink: UdpProtocol | None = None
         self.peers: OrderedDict[tuple[int, Address | None], GcsPeer] = OrderedDict()
+        self._seen: dict[tuple[int, int], tuple[deque[tuple[int, int]], set[tuple[int, int]]]]
+        self._seen = {}
 
     async def open(self, connection_strings: list[str]) -> None:
-        """Open the ground-station endpoints and the uplink to the vehicles."""
+        """Open the ground-station endpoints and the uplink; tap the server's link."""
         self._uplink = await open_endpoint("udpin:0.0.0.0:0", self._from_vehicle)
+        if self._from_link not in self.link.handlers:
+            self.link.handlers.append(self._from_link)
         for text in connection_strings:
             proto = await open_endpoint(text, self._from_gcs)
             self._endpoints.append(proto)
@@ -106,6 +115,8 @@ class GroundStationRouter:
                 )
 
     def close(self) -> None:
+        if self._from_link in self.link.handlers:
+            self.link.handlers.remove(self._from_link)
         for proto in [*self._endpoints, *([self._uplink] if self._uplink else [])]:
             if proto.transport is not None:
                 proto.transport.close()
@@ -173,9 +184,21 @@ class GroundStationRouter:
     # vehicles -> ground stations
 
     def live_peers(self) -> list[GcsPeer]:
-        """Ground stations heard within ``peer_timeout_s``."""
+        """Ground stations to stream to: every udpout one, and those heard within
+        ``peer_timeout_s``."""
         now = time.monotonic()
-        return [p for p in self.peers.values() if now - p.last_heard <= self.peer_timeout_s]
+        return [p for p in self.peers.values()
+                if p.fixed or now - p.last_heard <= self.peer_timeout_s]  # fmt: skip
+
+    def _from_link(self, msg: mavlink2.MAVLink_message, _addr: Address) -> None:
+        """A message the server's link received: forwarded if it is a vehicle's."""
+        if msg.get_srcSystem() not in self.registry.vehicles:
+            return
+        peers = self.live_peers()
+        if not peers:
+            self.stats["no_gcs"] += 1
+            return
+        self._to_gcs(msg, peers, tapped=True)
 
     def _from_vehicle(self, proto: UdpProtocol, data: bytes, addr: Address) -> None:
         peers = self.live_peers()
@@ -186,15 +209,46 @@ class GroundStationRouter:
             if msg.get_srcSystem() not in self.registry.vehicles:
                 self.stats["foreign"] += 1  # only vehicles the server's link knows are routed
                 continue
-            self.stats["from_vehicles"] += 1
-            target = getattr(msg, "target_system", 0)
-            buf = msg.get_msgbuf()
-            sent = False
-            for peer in peers:
-                if target == 0 or target in peer.systems:
-                    sent = self._send_gcs(peer.proto, peer.address, buf) or sent
-            if not sent:
-                self.stats["unroutable"] += 1
+            self._to_gcs(msg, peers, tapped=False)
+
+    def _to_gcs(self, msg: mavlink2.MAVLink_message, peers: list[GcsPeer], tapped: bool) -> None:
+        """Send one vehicle packet to the ground stations it concerns, once."""
+        if self._seen_before(msg):
+            self.stats["duplicates"] += 1
+            return
+        target = getattr(msg, "target_system", 0)
+        if tapped and target != 0 and not any(target in p.systems for p in peers):
+            return  # an answer to the server (or to no ground station of ours)
+        self.stats["from_vehicles"] += 1
+        buf = msg.get_msgbuf()
+        sent = False
+        for peer in peers:
+            if target == 0 or target in peer.systems:
+                sent = self._send_gcs(peer.proto, peer.address, buf) or sent
+        if not sent:
+            self.stats["unroutable"] += 1
+
+    def _seen_before(self, msg: mavlink2.MAVLink_message) -> bool:
+        """True if this very packet (sender, sequence number, message id) was forwarded lately.
+
+        A vehicle encodes a message once for all its peers, so the copy that reaches the
+        uplink and the one the server's link received carry the same sequence number.
+        """
+        sender = (msg.get_srcSystem(), msg.get_srcComponent())
+        key = (msg.get_seq(), msg.get_msgId())
+        recent = self._seen.get(sender)
+        if recent is None:
+            if len(self._seen) >= 4 * MAX_PEERS_TRACKED:
+                self._seen.clear()
+            recent = self._seen[sender] = (deque(), set())
+        order, keys = recent
+        if key in keys:
+            return True
+        order.append(key)
+        keys.add(key)
+        if len(order) > SEEN_PER_SENDER:
+            keys.discard(order.popleft())
+        return False
 
     def _send_gcs(self, proto: UdpProtocol, addr: Address | None, buf: bytes) -> bool:
         if proto.sendto(buf, addr, self.stats):
@@ -205,11 +259,11 @@ class GroundStationRouter:
     # the server's own heartbeat, once a second
 
     def heartbeat(self) -> None:
-        """The server's HEARTBEAT to every ground station; the router's to every vehicle.
+        """The server's HEARTBEAT to every ground station.
 
         Ground stations silent for ``peer_timeout_s`` are forgotten first (a udpout
-        one is kept, and still heartbeated so that it learns of the server). The
-        vehicles are heartbeated only while a ground station is live.
+        one is kept). The vehicles are not heartbeated through the uplink: their
+        streams come through the server's link, so none sends a second stream.
         """
         now = time.monotonic()
         for key, peer in list(self.peers.items()):
@@ -219,11 +273,6 @@ class GroundStationRouter:
         own = self._pack(self.mav, self._heartbeat_msg(self.mav))
         for peer in list(self.peers.values()):
             self._send_gcs(peer.proto, peer.address, own)
-        if not self.live_peers():
-            return
-        beat = self._pack(self.uplink_mav, self._heartbeat_msg(self.uplink_mav))
-        for sysid in list(self.registry.vehicles):
-            self._to_vehicle(sysid, beat)
 
     @staticmethod
     def _heartbeat_msg(mav: mavlink2.MAVLink) -> mavlink2.MAVLink_message:

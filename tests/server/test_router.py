@@ -149,3 +149,53 @@ def test_the_router_drops_garbage_spoofs_and_strays_and_caps_its_peers(
     finally:
         for g in (gcs, spoof, *extras):
             g.close()
+
+
+def test_a_udpout_ground_station_gets_the_fleet_without_heartbeating_and_each_packet_once(
+    settings: Settings, fleet: Callable[[int], list[FakeVehicle]]
+) -> None:
+    """A listener that never sends (MAVProxy --out's habit) gets the fleet from the server's
+    link; the vehicles send no second stream; a packet that also comes through the uplink
+    (a ground station talked to that vehicle) is forwarded once."""
+    listener = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    listener.bind(("127.0.0.1", 0))
+    listener.settimeout(0.05)
+    udpin = free_udp_port()
+    routes = [f"udpout:127.0.0.1:{listener.getsockname()[1]}", f"udpin:127.0.0.1:{udpin}"]
+    parser = mavlink2.MAVLink(None)
+    parser.robust_parsing = True
+
+    def listen(seconds: float) -> list[Message]:
+        heard: list[Message] = []
+        deadline = time.monotonic() + seconds
+        while time.monotonic() < deadline:
+            try:
+                data = listener.recv(4096)
+            except TimeoutError:
+                continue
+            heard += [m for m in parser.parse_buffer(data) or [] if m.get_type() != "BAD_DATA"]
+        return heard
+
+    with open_client(settings.model_copy(update={"gcs_router": routes})) as client:
+        router = client.app.state.router  # type: ignore[attr-defined]
+        vehicles = fleet(2)
+        gcs = Gcs(udpin)
+        try:
+            heard = listen(3.0)
+            beats = {(m.get_srcSystem(), m.get_srcComponent()) for m in heard
+                     if m.get_type() == "HEARTBEAT"}  # fmt: skip
+            assert {(1, 1), (2, 1), (250, 191)} <= beats
+            assert all(not v.peers for v in vehicles)  # no second stream was asked for
+            gcs.send(gcs.mav.param_request_read_encode(1, 1, b"FS_GCS_TIMEOUT", -1))
+            gcs.wait_for(lambda m: m.get_type() == "PARAM_VALUE", 5, "vehicle 1's PARAM_VALUE")
+            wait_until(lambda: bool(vehicles[0].peers), 5, "vehicle 1 to learn the uplink")
+            heard = listen(2.0)
+        finally:
+            gcs.close()
+            listener.close()
+        keys = [(m.get_srcSystem(), m.get_seq(), m.get_msgId()) for m in heard
+                if m.get_srcSystem() == 1]  # fmt: skip
+        assert len(keys) > 20
+        # both copies arrived, one was forwarded (sequence numbers wrap at 256: look back 100)
+        assert not [k for i, k in enumerate(keys) if k in keys[max(0, i - 100) : i]]
+        assert router.stats["duplicates"] > 0
