@@ -113,6 +113,8 @@ class VehicleLink:
             reached, self.auto.reached = self.auto.reached, []
             for seq in reached:
                 self.endpoint.send(self.endpoint.mav.mission_item_reached_encode(seq))
+                for m in self.statustext.encode(M.MAV_SEVERITY_INFO, f"Reached command #{seq}"):
+                    self.endpoint.send(m)  # as ArduCopter's mission callback says it
         for msg in self.telemetry.due(now):
             self.endpoint.send(msg)
 

@@ -98,6 +98,7 @@ def check_mission_flown(peer: MavlinkPeer, side: float, last_seq: int, sysid: in
     """Every item reached in order, at the corners the telemetry shows."""
     for seq, (n, e) in enumerate(square(side), start=1):
         wait(peer, "MISSION_ITEM_REACHED", lambda m, s=seq: m.seq == s, 60.0, sysid)
+        peer.wait_text(sysid, f"Reached command #{seq}", 2.0)  # ArduCopter's STATUSTEXT
         lp = wait(peer, "LOCAL_POSITION_NED", lambda _m: True, 2.0, sysid)
         assert math.dist((lp.x, lp.y), (n, e)) < 2.5, (seq, lp)
     assert seq == last_seq
@@ -236,6 +237,7 @@ def test_mavproxy_flies_it(sitl: Sitl, tmp_path: Path) -> None:
         mp.send("mode auto")
         wait(peer, "HEARTBEAT", lambda m: m.custom_mode == M.COPTER_MODE_AUTO, 10.0)
         check_mission_flown(peer, 20.0, 4)
+        mp.wait_output("Reached command #4", 5.0)  # MAVProxy's console shows the STATUSTEXT
         mp.send("mode rtl")
         check_rtl_landed(peer)
         assert "Got COMMAND_ACK: DO_SET_MODE: ACCEPTED" in mp.output()
