@@ -3,10 +3,22 @@
 An upload (MISSION_COUNT, then one MISSION_REQUEST_INT per item, then
 MISSION_ACK) is driven by the vehicle: a request that gets no item within
 `timeout_s` of wall time is sent again, up to `retries` times, after which
-the upload is cancelled with an ACK saying so. Items arriving out of order
-are answered by asking again for the one expected. Downloads are stateless:
-every MISSION_REQUEST(_INT) for a valid sequence number is answered, so a
-ground station may retry as it likes. Empty lists answer a count of 0 at once.
+the upload is cancelled with an ACK saying so. Each list (mission, fence,
+rally) has its own upload, as in ArduPilot. The protocol stays exact under
+retransmission, duplicates and several clients:
+
+* a MISSION_COUNT repeated by the uploader (its first request crossed ours) is
+  answered with the request for the item expected, not a restart; a different
+  count from the uploader restarts the upload;
+* an item already stored (a retransmission) is ignored, an item ahead of the one
+  expected is answered by asking again for the expected one;
+* another client's MISSION_COUNT while an upload is live is DENIED (ArduPilot's
+  rule), as are its items; the uploader may cancel with a MISSION_ACK;
+* the last item again after the upload finished is ACKed again (our ACK was lost).
+
+Downloads are stateless: every MISSION_REQUEST(_INT) for a valid sequence number
+is answered, so a ground station may retry as it likes, and several may
+download at once. Empty lists answer a count of 0 at once.
 """
 
 from __future__ import annotations
@@ -66,8 +78,10 @@ class MissionProtocol:
         self.timeout_s = timeout_s
         self.retries = retries
         self.wall = wall
-        self._upload: _Upload | None = None
-        self._finished: tuple[Address, int, int] | None = None
+        self._uploads: dict[int, _Upload] = {}
+        """Live uploads by mission type."""
+        self._finished: dict[int, tuple[Address, tuple[int, int], int]] = {}
+        """Per mission type: the last finished upload's peer, sender and item count."""
         self.handlers: dict[str, Callable[[Message, Address], None]] = {
             "MISSION_COUNT": self.on_count,
             "MISSION_ITEM_INT": self.on_item,
@@ -76,25 +90,26 @@ class MissionProtocol:
             "MISSION_REQUEST_INT": self.on_request,
             "MISSION_REQUEST": self.on_request,
             "MISSION_CLEAR_ALL": self.on_clear_all,
-            "MISSION_ACK": lambda _m, _a: None,
+            "MISSION_ACK": self.on_ack,
         }
 
     @property
     def uploading(self) -> bool:
         """True while an upload is in progress."""
-        return self._upload is not None
+        return bool(self._uploads)
 
     def service(self) -> None:
         """Ask again for an overdue uploaded item, or give the upload up."""
-        up = self._upload
-        if up is None or self.wall() - up.asked_at < self.timeout_s:
-            return
-        if up.tries >= self.retries:
-            logger.info("mission upload from %s timed out at item %d", up.peer, up.seq)
-            self._ack(up.peer, up.target, M.MAV_MISSION_OPERATION_CANCELLED, up.mission_type)
-            self._upload = None
-            return
-        self._request(up)
+        now = self.wall()
+        for kind, up in list(self._uploads.items()):
+            if now - up.asked_at < self.timeout_s:
+                continue
+            if up.tries >= self.retries:
+                logger.info("mission upload from %s timed out at item %d", up.peer, up.seq)
+                self._ack(up.peer, up.target, M.MAV_MISSION_OPERATION_CANCELLED, kind)
+                del self._uploads[kind]
+                continue
+            self._request(up)
 
     def on_count(self, msg: Message, addr: Address) -> None:
         """MISSION_COUNT: a ground station starts an upload (0 clears the list)."""
@@ -103,45 +118,65 @@ class MissionProtocol:
         if kind not in MISSION_TYPES:
             self._ack(addr, target, M.MAV_MISSION_UNSUPPORTED, kind)
             return
+        up = self._uploads.get(kind)
+        if up is not None and (up.peer, up.target) != (addr, target):
+            logger.info("mission upload from %s denied: %s is uploading", addr, up.peer)
+            self._ack(addr, target, M.MAV_MISSION_DENIED, kind)
+            return
+        if up is not None and count == len(up.items):
+            self._request(up)  # the count again: our request crossed it, ask again
+            return
         if count > MAX_ITEMS[kind]:
             self._ack(addr, target, M.MAV_MISSION_NO_SPACE, kind)
             return
+        self._finished.pop(kind, None)
         if count == 0:
-            self._upload = None
+            self._uploads.pop(kind, None)
             self.store.clear(kind)
             self.on_change(kind)
+            self._finished[kind] = (addr, target, 0)
             self._ack(addr, target, M.MAV_MISSION_ACCEPTED, kind)
             return
-        self._upload = _Upload(addr, target, kind, [None] * count, self.wall())
-        self._request(self._upload)
+        up = self._uploads[kind] = _Upload(addr, target, kind, [None] * count, self.wall())
+        self._request(up)
 
     def on_item(self, msg: Message, addr: Address) -> None:
         """MISSION_ITEM(_INT) during an upload."""
-        up = self._upload
         target = (msg.get_srcSystem(), msg.get_srcComponent())
         kind = getattr(msg, "mission_type", M.MAV_MISSION_TYPE_MISSION)
-        if up is None or addr != up.peer or kind != up.mission_type:
+        up = self._uploads.get(kind)
+        if up is None or (up.peer, up.target) != (addr, target):
             # The last item again: our ACK was lost, so say it again.
-            again = self._finished == (addr, kind, msg.seq + 1)
+            done = self._finished.get(kind)
+            again = done is not None and done[:2] == (addr, target) and done[2] == msg.seq + 1
             self._ack(addr, target, M.MAV_MISSION_ACCEPTED if again else M.MAV_MISSION_DENIED,
                       kind)  # fmt: skip
             return
         if msg.seq != up.seq:
             if msg.seq > up.seq:
                 self._request(up)
-            return
+            return  # an item already stored, sent again: nothing to do
         up.items[up.seq] = MissionItem.from_message(msg)
         up.seq, up.tries = up.seq + 1, 0
         if up.seq < len(up.items):
             self._request(up)
             return
         items = [item for item in up.items if item is not None]
-        self._upload = None
-        self._finished = (addr, up.mission_type, len(items))
-        self.store.replace(up.mission_type, items)
-        self.on_change(up.mission_type)
-        logger.info("%d items of mission type %d uploaded", len(items), up.mission_type)
-        self._ack(addr, target, M.MAV_MISSION_ACCEPTED, up.mission_type)
+        del self._uploads[kind]
+        self._finished[kind] = (addr, target, len(items))
+        self.store.replace(kind, items)
+        self.on_change(kind)
+        logger.info("%d items of mission type %d uploaded", len(items), kind)
+        self._ack(addr, target, M.MAV_MISSION_ACCEPTED, kind)
+
+    def on_ack(self, msg: Message, addr: Address) -> None:
+        """MISSION_ACK: the end of a download (ignored), or the uploader cancelling."""
+        kind = getattr(msg, "mission_type", M.MAV_MISSION_TYPE_MISSION)
+        up = self._uploads.get(kind)
+        target = (msg.get_srcSystem(), msg.get_srcComponent())
+        if up is not None and (up.peer, up.target) == (addr, target):
+            logger.info("mission upload from %s cancelled by it", addr)
+            del self._uploads[kind]
 
     def on_request_list(self, msg: Message, addr: Address) -> None:
         """MISSION_REQUEST_LIST: a download starts with the count."""
