@@ -21,3 +21,26 @@ def ned_to_enu(v: Vec3) -> Vec3:
     """NED vector [m or m/s] -> ENU vector."""
     north, east, down = v
     return (east, north, -down)
+
+
+Geodetic = tuple[float, float, float]
+"""(latitude [deg], longitude [deg], altitude [m AMSL]), WGS-84."""
+
+
+def geodetic_to_enu(lat_deg: float, lon_deg: float, alt_m: float, origin: Geodetic) -> Vec3:
+    """(lat [deg], lon [deg], alt AMSL [m]) to mission ENU [m] around ``origin``.
+
+    The signature of ``sitl.frames.geodetic_to_enu`` (a test holds the two together).
+    """
+    import pymap3d  # only QGC plans need it
+
+    e, n, u = pymap3d.geodetic2enu(lat_deg, lon_deg, alt_m, *origin)
+    return (float(e), float(n), float(u))
+
+
+def enu_to_geodetic(x: float, y: float, z: float, origin: Geodetic) -> Geodetic:
+    """Mission ENU [m] around ``origin`` to (lat [deg], lon [deg], alt AMSL [m])."""
+    import pymap3d
+
+    lat, lon, alt = pymap3d.enu2geodetic(x, y, z, *origin)
+    return (float(lat), float(lon), float(alt))

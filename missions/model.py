@@ -23,6 +23,8 @@ Position = tuple[float, float, float]
 """Local ENU position [m; x east, y north, z up] relative to home."""
 
 SystemId = Annotated[int, Field(ge=1, le=250, description="MAVLink system id of the vehicle")]
+Point2 = tuple[float, float]
+"""Horizontal ENU position [m; x east, y north]."""
 
 
 class _Strict(BaseModel):
@@ -80,6 +82,43 @@ class Target(_Strict):
     tasks: list[Task] = Field(default_factory=lambda: [Task()], min_length=1)
 
 
+class Zone(_Strict):
+    """One geofence zone of the flight area [m; ENU]: a polygon or a circle, to stay inside
+    (inclusion) or out of (exclusion), as a QGC plan's geofence has them."""
+
+    inclusion: bool = True
+    polygon: list[Point2] | None = Field(None, min_length=3, description="Vertices, in order.")
+    center: Point2 | None = Field(None, description="A circle's centre.")
+    radius_m: float | None = Field(None, gt=0, description="A circle's radius [m].")
+
+    @model_validator(mode="after")
+    def _one_shape(self) -> Self:
+        circle = self.center is not None and self.radius_m is not None
+        if (self.polygon is not None) == circle or (self.center is None) != (self.radius_m is None):
+            raise ValueError("a zone is either a polygon or a circle (center and radius_m)")
+        return self
+
+    def contains(self, x: float, y: float) -> bool:
+        """True if (x, y) lies inside the zone (ray casting for a polygon)."""
+        if self.polygon is None:
+            assert self.center is not None and self.radius_m is not None
+            return math.hypot(x - self.center[0], y - self.center[1]) <= self.radius_m
+        inside = False
+        pts = self.polygon
+        for (x1, y1), (x2, y2) in zip(pts, pts[1:] + pts[:1], strict=True):
+            if (y1 > y) != (y2 > y) and x < x1 + (y - y1) * (x2 - x1) / (y2 - y1):
+                inside = not inside
+        return inside
+
+
+def outside_area(zones: list[Zone], x: float, y: float) -> Zone | None:
+    """The first zone that (x, y) breaks: outside an inclusion or inside an exclusion zone."""
+    for zone in zones:
+        if zone.contains(x, y) != zone.inclusion:
+            return zone
+    return None
+
+
 @dataclass(frozen=True)
 class TaskSpec:
     """A task flattened out of its target, with everything a planner needs."""
@@ -106,6 +145,19 @@ class Mission(_Strict):
     radius_m: float = Field(2.0, gt=0, le=100, description="A task is reached inside this.")
     hold_s: float = Field(1.0, ge=0, le=600, description="Time to hold inside the radius [s].")
     takeoff_alt_m: float = Field(10.0, gt=0, le=500, description="Take-off altitude [m].")
+    flight_area: list[Zone] = Field(
+        default_factory=list,
+        description="Geofence zones every target must keep (inside each inclusion zone, "
+        "outside each exclusion zone); empty: the server's configured bounds only.",
+    )
+    rally_points: list[Position] = Field(
+        default_factory=list, description="Rally points [m, ENU] (a QGC plan's rally list)."
+    )
+    origin: tuple[float, float, float] | None = Field(
+        None,
+        description="Geodetic origin (lat [deg], lon [deg], alt [m AMSL]) of the mission's ENU "
+        "frame when known (a QGC plan's planned home); needed to export a route as a .plan.",
+    )
 
     @field_validator("vehicles")
     @classmethod
@@ -122,9 +174,7 @@ class Mission(_Strict):
     @model_validator(mode="after")
     def _expand_and_check(self) -> Self:
         if self.waypoints:
-            extra = [
-                Target(id=f"wp{i + 1}", position=p) for i, p in enumerate(self.waypoints)
-            ]
+            extra = [Target(id=f"wp{i + 1}", position=p) for i, p in enumerate(self.waypoints)]
             object.__setattr__(self, "targets", [*self.targets, *extra])
             object.__setattr__(self, "waypoints", None)
         if not self.targets:
@@ -177,7 +227,8 @@ class Mission(_Strict):
         """
         vehicles = [
             v.model_copy(update={"position": positions[v.id]})
-            if v.id in positions and (override or v.position is None) else v
+            if v.id in positions and (override or v.position is None)
+            else v
             for v in self.vehicles
         ]
         return self.model_copy(update={"vehicles": vehicles})

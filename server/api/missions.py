@@ -4,15 +4,18 @@ from __future__ import annotations
 
 import asyncio
 import json
+import math
 from collections.abc import AsyncIterator
 from typing import Any
 
 from fastapi import APIRouter, HTTPException, Query, Request
 from fastapi.exceptions import RequestValidationError
-from fastapi.responses import StreamingResponse
+from fastapi.responses import JSONResponse, StreamingResponse
 from pydantic import BaseModel, ValidationError
 
 from missions.model import Mission, Target
+from missions.plan import Plan
+from server import qgc_plan
 from server.api.deps import READ, WRITE, MissionId, ServiceDep
 from server.errors import SubmissionError
 
@@ -31,8 +34,16 @@ SUBMISSION_BODY = {
     "requestBody": {
         "required": True,
         "description": "A mission (see the Mission schema). ``vehicles`` may be left out or "
-        "empty: the mission then takes every connected vehicle no other mission holds.",
-        "content": {"application/json": {"schema": {"$ref": "#/components/schemas/Mission"}}},
+        "empty: the mission then takes every connected vehicle no other mission holds. "
+        "A QGroundControl .plan is taken too (Content-Type "
+        f"{qgc_plan.MEDIA_TYPE}, or ?format=qgc-plan): the file itself, or "
+        '``{"plan": <.plan>, "vehicles": [...], "name": ..., "hold_s": ...}``; its '
+        "waypoints become visit tasks, its geofence the flight area, its rally points the "
+        "rally list.",
+        "content": {
+            "application/json": {"schema": {"$ref": "#/components/schemas/Mission"}},
+            qgc_plan.MEDIA_TYPE: {"schema": {"type": "object"}},
+        },
     }
 }
 
@@ -49,21 +60,64 @@ async def submit_mission(
     service: ServiceDep,
     method: str | None = Query(None, description="Allocator name (see GET /allocators)."),
     seed: int = Query(0, description="Seed for randomised allocators."),
+    format: str | None = Query(
+        None, description="'qgc-plan': the body is a QGroundControl .plan (see the body)."
+    ),
+    origin: str | None = Query(
+        None,
+        description="LAT,LON,ALT: geodetic origin of the mission's ENU frame for a .plan "
+        "(default: its plannedHomePosition).",
+    ),
 ) -> MissionCreated:
     """Validate, plan and start flying a mission; 409 if a vehicle it names is held."""
-    mission = _parse_submission(await request.body(), service.idle_vehicles())
+    as_plan = format == "qgc-plan" or request.headers.get("content-type", "").startswith(
+        qgc_plan.MEDIA_TYPE
+    )
+    if format not in (None, "qgc-plan", "json"):
+        raise SubmissionError(422, f"unknown format {format!r}: 'json' or 'qgc-plan'",
+                              ["query", "format"])  # fmt: skip
+    mission = _parse_submission(await request.body(), service.idle_vehicles(), as_plan,
+                                _origin(origin))  # fmt: skip
+    qgc_plan.require_flight_area(mission)
     mission_id, plan = await service.submit(mission, method, seed)
     return MissionCreated(id=mission_id, status="running", plan=plan)
 
 
-def _parse_submission(body: bytes, idle: list[int]) -> Mission:
-    """The submitted mission; without vehicles, the idle ones (422s as FastAPI words them)."""
+def _origin(text: str | None) -> tuple[float, float, float] | None:
+    if text is None:
+        return None
+    try:
+        lat, lon, alt = (float(v) for v in text.split(","))
+    except ValueError:
+        raise SubmissionError(422, f"origin {text!r}: expected LAT,LON,ALT",
+                              ["query", "origin"]) from None  # fmt: skip
+    if not (-90 <= lat <= 90 and -180 <= lon <= 180 and math.isfinite(alt)):
+        raise SubmissionError(422, f"origin {text!r} out of range", ["query", "origin"])
+    return (lat, lon, alt)
+
+
+def _parse_submission(
+    body: bytes, idle: list[int], as_plan: bool = False,
+    origin: tuple[float, float, float] | None = None,
+) -> Mission:  # fmt: skip
+    """The submitted mission; without vehicles, the idle ones (422s as FastAPI words them).
+
+    With ``as_plan`` (or a body that is a .plan) the body is a QGC .plan submission.
+    """
     try:
         data = json.loads(body)
     except (ValueError, UnicodeDecodeError) as exc:
         raise RequestValidationError(
             [{"type": "json_invalid", "loc": ["body"], "msg": f"invalid JSON: {exc}"}]
         ) from None
+    if as_plan or (isinstance(data, dict) and data.get("fileType") == "Plan"):
+        if not qgc_plan.is_plan(data):
+            raise SubmissionError(422, 'expected a .plan ("fileType": "Plan") or '
+                                  '{"plan": <.plan>, "vehicles": [...]}', ["body"])  # fmt: skip
+        wrapped = data.get("vehicles") if "plan" in data else None
+        if not wrapped and not idle:
+            raise SubmissionError(409, "the mission names no vehicles and none is idle")
+        data = qgc_plan.mission_from_plan(data, [{"id": k} for k in idle], origin)
     if isinstance(data, dict) and not data.get("vehicles"):
         if not idle:
             raise SubmissionError(409, "the mission names no vehicles and none is idle")
@@ -137,6 +191,31 @@ async def get_mission(mission_id: MissionId, service: ServiceDep) -> dict[str, A
     if view is None:
         raise HTTPException(404, detail=f"no mission {mission_id}")
     return view
+
+
+@router.get("/{mission_id}/vehicles/{vehicle_id}/plan", dependencies=[READ])
+async def vehicle_plan(mission_id: MissionId, vehicle_id: int, service: ServiceDep) -> Any:
+    """One vehicle's planned route as a QGroundControl .plan (take-off, a waypoint per
+    task, RTL; the mission's geofence and rally points); 409 without a geodetic origin."""
+    row = service.store.mission(mission_id)
+    if row is None:
+        raise HTTPException(404, detail=f"no mission {mission_id}")
+    mission = Mission.model_validate(row.submitted)
+    if vehicle_id not in {v.id for v in mission.vehicles}:
+        raise HTTPException(404, detail=f"vehicle {vehicle_id} is not in mission {mission_id}")
+    plan = Plan.model_validate(row.plan)
+    vehicle = mission.vehicle(vehicle_id)
+    state = service.registry.vehicles.get(vehicle_id)
+    start = vehicle.position or (state.position if state is not None else None)
+    firmware = state.autopilot if state is not None and state.autopilot else None
+    try:
+        body = qgc_plan.plan_for_route(mission, plan.route(vehicle_id), start,
+                                       *([firmware] if firmware else []))  # fmt: skip
+    except ValueError as exc:
+        raise HTTPException(409, detail=str(exc)) from None
+    return JSONResponse(body, media_type=qgc_plan.MEDIA_TYPE, headers={
+        "Content-Disposition": f'attachment; filename="mission-{mission_id}-vehicle-'
+        f'{vehicle_id}.plan"'})  # fmt: skip
 
 
 @router.get("/{mission_id}/events", dependencies=[READ])

@@ -43,6 +43,8 @@ class VehicleState:
     system_id: int
     address: Address
     mode: str = "UNKNOWN"
+    autopilot: int | None = None
+    """MAV_AUTOPILOT of its heartbeat (ArduPilot, PX4, ...); None before the first one."""
     armed: bool = False
     position: tuple[float, float, float] | None = None
     """Position [m; mission ENU]."""
@@ -234,6 +236,7 @@ class VehicleRegistry:
 
     def _heartbeat(self, state: VehicleState, msg: mavlink2.MAVLink_message) -> None:
         state.heartbeats += 1
+        state.autopilot = msg.autopilot
         state.armed = bool(msg.base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED)
         state.mode = COPTER_MODES.get(msg.custom_mode, f"MODE_{msg.custom_mode}")
 
