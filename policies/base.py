@@ -50,6 +50,10 @@ class FleetObservation:
     """(N,) waypoints (tasks) still free in the pool or mission."""
     completed: np.ndarray | None = None
     """(N,) waypoints (tasks) this vehicle has completed."""
+    max_accel_mps2: np.ndarray | None = None
+    """(N,) horizontal acceleration limit of each vehicle [m/s^2] (WPNAV_ACCEL, read from it)."""
+    telemetry_age_s: np.ndarray | None = None
+    """(N,) how old each vehicle's telemetry is at this tick [s, vehicle time]."""
     obstacle_positions: np.ndarray = field(default_factory=lambda: _zeros3(0))
     """(M, 3) other airborne vehicles that are not controlled this tick (taking off, landing)."""
     obstacle_velocities: np.ndarray = field(default_factory=lambda: _zeros3(0))

@@ -86,14 +86,14 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         if not await planner.started(settings.plan_start_wait_s):
             log.warning("planning workers not ready yet; the first plans will wait for them")
         failsafe = None
+        params = ParamClient(
+            link,
+            registry,
+            settings.command_timeout_s,
+            settings.command_retries,
+            settings.command_wait_max_s,
+        )
         if settings.gcs_failsafe:
-            params = ParamClient(
-                link,
-                registry,
-                settings.command_timeout_s,
-                settings.command_retries,
-                settings.command_wait_max_s,
-            )
             failsafe = FailsafeGuard(
                 params,
                 registry,
@@ -110,6 +110,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             lambda: make_controller(settings.controller, settings.near_miss_m),
             planner,
             failsafe,
+            params,
         )
         service.start()
         log.info("controller: %s", settings.controller)

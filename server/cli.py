@@ -85,6 +85,15 @@ def _add_serve(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
         "(default 1.5; 0.3 for nano quads)",
     )
     p.add_argument(
+        "--no-safety-filter",
+        dest="safety_filter",
+        action="store_false",
+        default=None,
+        help="send the controller's set-points unfiltered (for evaluation only: by default "
+        "every set-point passes the safety filter, which keeps each pair apart by the near-miss "
+        "distance plus a margin; see the README's Controllers section)",
+    )
+    p.add_argument(
         "--no-gcs-failsafe",
         dest="gcs_failsafe",
         action="store_false",
@@ -126,6 +135,7 @@ def _serve(args: argparse.Namespace) -> int:
             controller=args.controller,
             near_miss_m=args.near_miss,
             gcs_failsafe=args.gcs_failsafe,
+            safety_filter=args.safety_filter,
             gcs_router=args.gcs_router,
             signing_key=args.signing_key,
             signing_key_file=args.signing_key_file,

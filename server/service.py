@@ -32,6 +32,7 @@ from server.execution.lifecycle import ACTIVE, FINAL, IllegalTransition, Mission
 from server.execution.progress import MissionProgress
 from server.execution.reallocation import Reallocator
 from server.mavlink.commands import Commander, CommandError
+from server.mavlink.params import ParamClient
 from server.mavlink.vehicles import VehicleRegistry
 from server.planning import PlanningPool
 from server.settings import Settings
@@ -79,9 +80,12 @@ class MissionService:
         controllers: Callable[[], Controller],
         planner: PlanningPool,
         failsafe: FailsafeGuard | None = None,
+        params: ParamClient | None = None,
     ) -> None:
         self.settings = settings
         self.failsafe = failsafe
+        self.params = params
+        """Reads each vehicle's limits for the safety filter (None: its defaults)."""
         self.planner = planner
         self.store = store
         self.registry = registry
@@ -236,6 +240,7 @@ class MissionService:
             self.record_event,
             replan,
             self.failsafe,
+            self.params,
         )
 
     def _refuse_if_stopping(self) -> None:

@@ -164,6 +164,28 @@ class Settings(BaseSettings):
         description="Two airborne vehicles closer than this count as a near-miss [m, centre to "
         "centre]; the PPO policy keeps its spacing by it (1.5 for quads, 0.3 for nano quads).",
     )
+    safety_filter: bool = Field(
+        True,
+        description="Pass every set-point through the safety filter (policies.safety) before "
+        "it is sent. Off only for evaluation rows: nothing then keeps vehicles apart but the "
+        "controller.",
+    )
+    safety_margin_m: float | None = Field(
+        None,
+        ge=0,
+        le=20,
+        allow_inf_nan=False,
+        description="Distance the safety filter keeps beyond near_miss_m [m]; default: a third "
+        "of near_miss_m (0.5 m for quads).",
+    )
+    safety_latency_s: float = Field(
+        0.05,
+        ge=0,
+        le=2,
+        allow_inf_nan=False,
+        description="Command delay the safety filter allows for on top of the telemetry period "
+        "and each vehicle's telemetry age [s].",
+    )
     require_token: bool = Field(
         True,
         description="Require a bearer token on every mutating endpoint (api_token, or one "

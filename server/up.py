@@ -170,6 +170,18 @@ def add_up(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         help="do not arm the vehicles' ground-station failsafe (by default each vehicle "
         "returns and lands by itself 3 s after the server's heartbeat stops)",
     )
+    p.add_argument(
+        "--no-safety-filter",
+        dest="safety_filter",
+        action="store_false",
+        help="fly the controller's set-points unfiltered (evaluation only; see `serve --help`)",
+    )
+    p.add_argument(
+        "--allow-near-misses",
+        action="store_true",
+        help=f"exit 0 even when vehicles came closer than the near-miss distance (by default "
+        f"a mission with near-miss incidents exits {NEAR_MISS_EXIT})",
+    )
     after = p.add_mutually_exclusive_group()
     after.add_argument(
         "--resume",
@@ -281,6 +293,7 @@ def _start_children(
         "--near-miss",
         str(NEAR_MISS_M[args.model]),
         *([] if getattr(args, "gcs_failsafe", True) else ["--no-gcs-failsafe"]),
+        *([] if getattr(args, "safety_filter", True) else ["--no-safety-filter"]),
         *router,
         *signing,
     ]
@@ -358,7 +371,7 @@ def _fly(
         if args.resume:
             view = _resume(client, interrupted[-1], deadline, alive)
             print(format_results(view))
-            return 0 if view["status"] == "completed" else 1
+            return outcome(view, args.allow_near_misses)
         for mission_id in interrupted:
             status = client.post(f"/missions/{mission_id}/abort").json().get("status")
             print(f"mission {mission_id}: {status}", file=sys.stderr)
@@ -377,11 +390,27 @@ def _fly(
         view = _follow(client, mission_id, deadline, alive)
     print(format_results(view))
     print(f"logs, database and telemetry log: {data_dir}", file=sys.stderr)
-    return 0 if view["status"] == "completed" else 1
+    return outcome(view, args.allow_near_misses)
 
 
 INTERRUPTED_EXIT = 3
 """Exit status when an interrupted mission was found and neither --resume nor --abort-... given."""
+NEAR_MISS_EXIT = 4
+"""Exit status of a mission that completed with near-miss incidents (unless allowed)."""
+
+
+def outcome(view: dict[str, Any], allow_near_misses: bool = False) -> int:
+    """Exit status: 0 completed; 4 completed with near-misses (unless allowed); 1 otherwise."""
+    if view["status"] != "completed":
+        return 1
+    near = (view.get("results") or {}).get("near_misses") or 0
+    if near and not allow_near_misses:
+        print(f"error: {near} near-miss incident(s): vehicles came closer than "
+              f"{view['results'].get('near_miss_m')} m (--allow-near-misses to accept)",
+              file=sys.stderr)
+        return NEAR_MISS_EXIT
+    return 0
+
 FOUND_WAIT_S = 20.0
 """How long to wait for the server to report what an interrupted mission's vehicles do [s]."""
 
@@ -515,4 +544,21 @@ def format_results(view: dict[str, Any]) -> str:
         + f", near-misses {results.get('near_misses', '-')} "
         f"(closer than {results.get('near_miss_m') or '-'} m)"
     )
+    filt = results.get("safety_filter") or {}
+    if filt.get("on"):
+        lines.append(
+            f"safety filter: on, changed set-points on {filt['ticks_changed']} of "
+            f"{filt['ticks']} ticks ({filt['setpoints_changed']} set-points)"
+        )
+    elif filt:
+        lines.append("safety filter: OFF (--no-safety-filter)")
+    incidents = results.get("incidents") or []
+    if incidents:
+        lines.append(f"{'incident':>8}  {'time s':>7}  {'vehicles':>9}  {'closest m':>9}  phases")
+        for k, inc in enumerate(incidents, 1):
+            a, b = inc["vehicles"]
+            lines.append(f"{k:>8}  {inc['time_s']:>7.1f}  {f'{a}-{b}':>9}  "
+                         f"{inc['distance_m']:>9.2f}  {'/'.join(inc['phases'])}")
+        if len(incidents) < (results.get("near_misses") or 0):
+            lines.append(f"  ... and {results['near_misses'] - len(incidents)} more")
     return "\n".join(lines)

@@ -40,8 +40,10 @@ from server.execution.progress import (
     VehicleProgress,
 )
 from server.execution.reallocation import Planner, Reallocator
+from server.execution.safety import VehicleLimits, make_safety_filter, read_limits
 from server.execution.separation import SeparationMonitor
 from server.mavlink.commands import Commander, CommandError
+from server.mavlink.params import ParamClient
 from server.mavlink.vehicles import VehicleRegistry
 from server.settings import Settings
 
@@ -80,6 +82,7 @@ class Executor:
         on_event: EventSink,
         planner: Planner | None = None,
         failsafe: FailsafeGuard | None = None,
+        params: ParamClient | None = None,
     ) -> None:
         self.settings = settings
         self.failsafe = failsafe
@@ -102,6 +105,11 @@ class Executor:
         self._mission: Mission | None = None
         self._paused_s = 0.0
         """Vehicle time spent paused, not counted against the mission timeout [s]."""
+        self.params = params
+        """Reads each vehicle's acceleration and speed limits before it flies (None: defaults)."""
+        self._limits: dict[int, VehicleLimits] = {}
+        self.safety = make_safety_filter(settings) if settings.safety_filter else None
+        """Every set-point passes it before it is sent (None: off, for evaluation only)."""
         self._follow_stop = asyncio.Event()
         self._follower: asyncio.Task[None] | None = None
         """Keeps the failsafe timeouts in step with the vehicles' clocks while flying."""
@@ -116,8 +124,11 @@ class Executor:
         self._mission = mission
         self.realloc = self._reallocator(mission, progress)
         progress.controller = self.controller.name
+        progress.safety_filter = self.safety
         progress.separation = SeparationMonitor(self.settings.near_miss_m)
         self.controller.reset()
+        if self.safety is not None:
+            self.safety.reset()
         progress.ticks = TickTimes(self.settings.tick_window)
         self._set_state(progress, MissionState.RUNNING, f"{len(progress.vehicles)} vehicles")
         if resume:
@@ -312,6 +323,7 @@ class Executor:
         sysid = v.vehicle_id
         try:
             await self._arm_failsafe(progress, sysid)
+            await self._read_limits(progress, sysid)
             await self.commander.set_rate(sysid, 32, self.settings.telemetry_hz)
             await self.commander.set_mode(sysid, "GUIDED")
         except CommandError as exc:
@@ -330,6 +342,24 @@ class Executor:
         v.phase = phase
         v.takeoff_s = self.registry.vehicles[sysid].time_s
         self._event(progress, kind or phase, sysid, None, detail)
+
+    async def _read_limits(self, progress: MissionProgress, sysid: int) -> None:
+        """WPNAV_ACCEL and WPNAV_SPEED from the vehicle, for the safety filter's braking.
+
+        A vehicle that does not answer keeps the filter's defaults, and the event says so:
+        its limits are an assumption of the filter's guarantee, not a reason not to fly.
+        """
+        if self.params is None or self.safety is None:
+            return
+        try:
+            limits = await read_limits(self.params, sysid)
+        except CommandError as exc:
+            self._event(progress, "limits_unknown", sysid, None,
+                        f"{exc}; the safety filter assumes "
+                        f"{self.safety.config.accel_mps2:g} m/s^2")
+            return
+        self._limits[sysid] = limits
+        self._event(progress, "limits", sysid, None, limits.describe())
 
     async def _arm_failsafe(self, progress: MissionProgress, sysid: int) -> None:
         """Set the vehicle's ground-station failsafe, keeping its own values to restore."""
@@ -493,6 +523,8 @@ class Executor:
         states = [self.registry.vehicles[v.vehicle_id] for v in flying]
         obs = self._observation(progress, flying, states)
         commands = self.controller.setpoints(obs)
+        if self.safety is not None:
+            commands = self.safety.filter(obs, commands)
         for v, state, cmd in zip(flying, states, commands, strict=True):
             self.commander.velocity(
                 v.vehicle_id, state.time_s, (float(cmd[0]), float(cmd[1]), float(cmd[2]))
@@ -526,11 +558,18 @@ class Executor:
             and s.position[2] >= AVOID_ALT_M
         ]
         unstarted = sum(t.status in ("pending", "waiting") for t in progress.tasks.values())
+        now = self._fleet_time(progress)
+        limits = [self._limits.get(v.vehicle_id) for v in flying]
+        speeds = [v.cruise_speed_mps if lim is None else min(v.cruise_speed_mps, lim.speed_mps)
+                  for v, lim in zip(flying, limits, strict=True)]
         return FleetObservation(
             positions=np.array([s.position for s in states]),
             velocities=np.array([s.velocity for s in states]),
             targets=np.array([self._target(progress, v) for v in flying]),
-            max_speed_mps=np.array([v.cruise_speed_mps for v in flying]),
+            max_speed_mps=np.array(speeds),
+            max_accel_mps2=np.array([np.nan if lim is None else lim.accel_mps2
+                                     for lim in limits]),
+            telemetry_age_s=np.array([max(0.0, now - s.time_s) for s in states]),
             vehicle_ids=np.array([v.vehicle_id for v in flying]),
             has_target=np.ones(len(flying), dtype=bool),
             attitudes=np.array([s.attitude for s in states]),
@@ -668,7 +707,13 @@ class Executor:
             if state is not None and state.position is not None and v.phase in AIRBORNE:
                 airborne[v.vehicle_id] = state.position
         if progress.separation is not None:
-            progress.separation.update(airborne)
+            phases = {k: progress.vehicles[k].phase for k in airborne}
+            for incident in progress.separation.update(airborne, progress.time_s, phases):
+                a, b = incident.vehicles
+                self._event(progress, "near_miss", a, None,
+                            f"vehicles {a} and {b} {incident.distance_m:.2f} m apart "
+                            f"({incident.phases[0]}, {incident.phases[1]}; near-miss "
+                            f"distance {progress.separation.near_miss_m:g} m)")
         for v in progress.vehicles.values():
             state = self.registry.vehicles.get(v.vehicle_id)
             if (

@@ -13,6 +13,7 @@ from typing import Any
 
 from missions.model import Mission, Position
 from missions.plan import Plan
+from policies.safety import SafetyFilter
 from server.execution.lifecycle import MissionState
 from server.execution.separation import SeparationMonitor
 
@@ -114,6 +115,8 @@ class MissionProgress:
     controller: str | None = None
     """Name of the controller that flies the mission."""
     separation: SeparationMonitor | None = None
+    safety_filter: SafetyFilter | None = None
+    """The filter the set-points passed (None: off)."""
     ticks: TickTimes = field(default_factory=lambda: TickTimes())
     """Wall time of the latest control ticks (telemetry to setpoints sent)."""
     failsafe: dict[int, dict[str, dict[str, float]]] = field(default_factory=dict)
@@ -199,13 +202,23 @@ class MissionProgress:
             "mission_time_s": round(self.time_s, 2),
             "wall_time_s": round(self.wall_s, 2),
             "controller": self.controller,
+            "safety_filter": self.filter_summary(),
             **self.separation_summary(),
         }
+
+    def filter_summary(self) -> dict[str, Any]:
+        """Whether the safety filter was on, and how often it changed a set-point."""
+        if self.safety_filter is None:
+            return {"on": False}
+        s = self.safety_filter.stats
+        return {"on": True, "ticks": s.ticks, "ticks_changed": s.solves,
+                "setpoints_changed": s.changed, "ticks_inside_margin": s.slack_ticks}
 
     def separation_summary(self) -> dict[str, Any]:
         """Minimum separation and near-misses so far (None before the flight starts)."""
         if self.separation is None:
-            return {"min_separation_m": None, "near_misses": None, "near_miss_m": None}
+            return {"min_separation_m": None, "near_misses": None, "near_miss_m": None,
+                    "incidents": []}
         return self.separation.summary()
 
 

@@ -8,7 +8,8 @@ seconds of wall time, ``foreign_acks`` first answers every command as if to
 another peer (ACCEPTED, addressed to a ground station), ``silent_after_land`` goes
 silent once it has acknowledged a LAND (a vehicle lost after its last task),
 ``params`` holds the few parameters it answers PARAM_REQUEST_READ / PARAM_SET for
-(ArduCopter's failsafe defaults; ``param_sets`` records each set). Like the SITL, it
+(ArduCopter's failsafe defaults; ``param_sets`` records each set; ``limits`` the WPNAV
+limits the safety filter reads). Like the SITL, it
 sends to the server and to every other address that has sent it a packet (a few at
 most: a ground-station router's socket). Like ArduCopter, a
 take-off when not on the ground is TEMPORARILY_REJECTED, and every ACK is
@@ -59,6 +60,8 @@ class FakeVehicle(threading.Thread):
         self.params: dict[str, float] = {
             "SYSID_MYGCS": 255.0, "FS_GCS_ENABLE": 0.0, "FS_GCS_TIMEOUT": 5.0,
         }  # fmt: skip
+        self.limits: dict[str, float] = {"WPNAV_ACCEL": 250.0, "WPNAV_SPEED": 1000.0}
+        """Read-only parameters: the WPNAV limits the server reads for its safety filter."""
         self.param_sets: list[tuple[str, float]] = []
         self.clip: dict[str, float] = {}
         """Parameters the vehicle keeps at this value whatever is set (a refused PARAM_SET)."""
@@ -156,6 +159,12 @@ class FakeVehicle(threading.Thread):
 
     def _param(self, msg: mavlink2.MAVLink_message) -> None:
         name = msg.param_id.rstrip("\x00") if isinstance(msg.param_id, str) else ""
+        if name in self.limits and msg.get_type() == "PARAM_REQUEST_READ":
+            names = [*self.params, *self.limits]
+            self._send(self.mav.param_value_encode(
+                name.encode(), self.limits[name], mavlink2.MAV_PARAM_TYPE_REAL32, len(names),
+                names.index(name)))
+            return
         if name not in self.params:
             return
         if msg.get_type() == "PARAM_SET":
