@@ -12,7 +12,7 @@ from pathlib import Path
 from types import FrameType
 
 from sitl import signing
-from sitl.fleet import DEFAULT_HOME, DEFAULT_OUTPUTS, Fleet, FleetConfig, FleetError
+from sitl.fleet import AUTOPILOTS, DEFAULT_HOME, DEFAULT_OUTPUTS, Fleet, FleetConfig, FleetError
 from sitl.frames import Home
 from sitl.mavlink_endpoint import Address
 from sitl.physics import PhysicsVariant
@@ -165,6 +165,13 @@ def build_parser(prog: str = "python -m sitl") -> argparse.ArgumentParser:
         "passphrase (hashed as MAVProxy's 'signing setup' does)",
     )
     ap.add_argument(
+        "--autopilot",
+        choices=list(AUTOPILOTS),
+        default="ardupilot",
+        help="what the vehicles emulate: ardupilot (ArduCopter 4.5) or px4 (PX4 v1.15: its "
+        "modes, OFFBOARD, parameters, mission protocol and failsafes)",
+    )
+    ap.add_argument(
         "--relay-fleet",
         action="store_true",
         help="every vehicle's port also answers for the rest of its process's fleet (one "
@@ -215,6 +222,7 @@ def config_from_args(args: argparse.Namespace) -> FleetConfig:
         outputs=outputs, home=args.home, spacing_m=args.spacing,
         physics_hz=args.physics_hz, control_hz=args.control_hz,
         variant=PhysicsVariant(args.physics), gui=args.gui, relay=args.relay_fleet,
+        autopilot=args.autopilot,
     )  # fmt: skip
 
 
@@ -263,7 +271,7 @@ def main(argv: list[str] | None = None, prog: str = "python -m sitl") -> int:
             print(f"sitl: error: {exc}", file=sys.stderr)
             return EXIT_USAGE
         fleets.append(fleet)
-        if str(args.data_dir) not in ("", "."):
+        if str(args.data_dir) not in ("", ".") and args.autopilot == "ardupilot":
             for vehicle in fleet.vehicles:
                 vehicle.params.attach(args.data_dir)
         if args.signing_key is not None:

@@ -16,6 +16,7 @@ from sitl.clock import SimClock
 from sitl.frames import Home
 from sitl.mavlink_endpoint import Address, FleetRouter, MavlinkEndpoint
 from sitl.physics import PhysicsVariant, World, control_ratio
+from sitl.px4 import Px4Link
 from sitl.vehicle import SimVehicle
 from sitl.vehicle_link import VehicleLink
 from sitl.vehicle_models import MODELS
@@ -31,6 +32,9 @@ MAX_SYSID = 250
 SPAWN_ROW = 10
 """Vehicles per spawn row."""
 
+
+AUTOPILOTS = ("ardupilot", "px4")
+"""The autopilots a fleet can emulate (`FleetConfig.autopilot`)."""
 
 BATCH_MIN_VEHICLES = 30
 """From this fleet size on the batched cascade beats one scalar cascade per vehicle: the
@@ -86,6 +90,8 @@ class FleetConfig:
     gui: bool = False
     status_period_s: float = 10.0
     """Wall seconds between status log lines."""
+    autopilot: str = "ardupilot"
+    """What every vehicle of the fleet emulates: "ardupilot" (ArduCopter) or "px4"."""
     relay: bool = False
     """Every vehicle's port also answers for the rest of the fleet (one shared port); off,
     each port answers only for its own vehicle, as ArduPilot and PX4 SITL instances do."""
@@ -105,6 +111,8 @@ class FleetConfig:
         clash = sorted(RESERVED_SYSIDS.intersection(ids))
         if clash:
             raise FleetError(f"system ids {ids.start}..{ids[-1]} include reserved id {clash[0]}")
+        if self.autopilot not in AUTOPILOTS:
+            raise FleetError(f"unknown autopilot {self.autopilot!r}; choose from {AUTOPILOTS}")
         if self.model not in MODELS:
             raise FleetError(f"unknown model {self.model!r}; choose from {sorted(MODELS)}")
         if self.base_port + ids[-1] > 65535 or self.base_port + ids.start < 1:
@@ -162,8 +170,8 @@ class Fleet:
             raise
         ids = config.sysids
         logger.info(
-            "%d %s vehicles up: sysids %d..%d on udp %s:%d..%d, outputs %s, speed-up %g",
-            len(ids), model.name, ids.start, ids[-1], config.bind_host,
+            "%d %s %s vehicles up: sysids %d..%d on udp %s:%d..%d, outputs %s, speed-up %g",
+            len(ids), config.autopilot, model.name, ids.start, ids[-1], config.bind_host,
             config.base_port + ids.start, config.base_port + ids[-1],
             ", ".join(f"{h}:{p}" for h, p in config.outputs) or "none", config.speedup,
         )  # fmt: skip
@@ -184,7 +192,8 @@ class Fleet:
             self.clock.dt,
         )  # fmt: skip
         self.vehicles.append(vehicle)
-        self.links.append(VehicleLink(vehicle, endpoint, cfg.home, lambda: self.clock.time_s))
+        link = Px4Link if cfg.autopilot == "px4" else VehicleLink
+        self.links.append(link(vehicle, endpoint, cfg.home, lambda: self.clock.time_s))
 
     def step(self) -> None:
         """One control step: state machines, the batched autopilot, then the physics steps."""

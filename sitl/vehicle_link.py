@@ -55,7 +55,9 @@ PARAM_BURST = 50
 
 
 class VehicleLink:
-    """Serves one vehicle over its MAVLink endpoint.
+    """Serves one vehicle over its MAVLink endpoint, as ArduCopter does.
+
+    `sitl.px4.Px4Link` serves the PX4 flavour on top of the same vehicle.
 
     Args:
         vehicle: The simulated vehicle.
@@ -76,7 +78,7 @@ class VehicleLink:
         self.commands = CommandHandler(vehicle, self.telemetry, home, now)
         self.statustext = StatusText(endpoint.mav)
         self.params: ParamTable = vehicle.params
-        self.missions = MissionStore()
+        self.missions = self.mission_store()
         self.auto = AutoMission(self.missions, home)
         vehicle.copter.auto = self.auto
         self.mission_protocol = MissionProtocol(
@@ -101,6 +103,15 @@ class VehicleLink:
             "HEARTBEAT": self._on_heartbeat,
         })  # fmt: skip
 
+    mission_offset = 0
+    """Internal mission index of the protocol's item 0 (1 where item 0 is not home: PX4)."""
+    reached_text = True
+    """Say "Reached command #N" with each item reached (ArduCopter does, PX4 does not)."""
+
+    def mission_store(self) -> MissionStore:
+        """The vehicle's mission lists (ArduPilot's: mission item 0 is home)."""
+        return MissionStore()
+
     def service(self, now: float) -> None:
         """Send queued STATUSTEXTs and every telemetry message due at sim time `now` [s]."""
         self.endpoint.new_step()
@@ -111,8 +122,11 @@ class VehicleLink:
             self._service_params()
         if self.auto.reached:
             reached, self.auto.reached = self.auto.reached, []
-            for seq in reached:
+            for index in reached:
+                seq = index - self.mission_offset
                 self.endpoint.send(self.endpoint.mav.mission_item_reached_encode(seq))
+                if not self.reached_text:
+                    continue
                 for m in self.statustext.encode(M.MAV_SEVERITY_INFO, f"Reached command #{seq}"):
                     self.endpoint.send(m)  # as ArduCopter's mission callback says it
         for msg in self.telemetry.due(now):
@@ -229,8 +243,10 @@ class VehicleLink:
         self.service_texts()
 
     def _on_mission_set_current(self, msg: Message, addr: Address) -> None:
-        if self.auto.set_current(msg.seq):
-            self.endpoint.send(self.telemetry.mission_current())
+        if self.auto.set_current(msg.seq + self.mission_offset):
+            current = self.telemetry.build(M.MAVLINK_MSG_ID_MISSION_CURRENT, 0)
+            if current is not None:
+                self.endpoint.send(current)
         else:
             ack = self.endpoint.mav.mission_ack_encode(
                 msg.get_srcSystem(), msg.get_srcComponent(), M.MAV_MISSION_INVALID_SEQUENCE,
@@ -254,7 +270,7 @@ class VehicleLink:
         if mission_type in (M.MAV_MISSION_TYPE_RALLY, M.MAV_MISSION_TYPE_ALL):
             copter.rally_points = rally_points(self.missions.items(M.MAV_MISSION_TYPE_RALLY),
                                                self.home)  # fmt: skip
-            self.params.set("RALLY_TOTAL", len(copter.rally_points), persist=False)
+            self.vehicle.params.set("RALLY_TOTAL", len(copter.rally_points), persist=False)
 
     def _guided_item(self, msg: Message) -> int:
         """current = 2: fly there in GUIDED; current = 3: change altitude only (ArduPilot)."""
