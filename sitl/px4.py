@@ -39,7 +39,7 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from sitl import setpoints
-from sitl.commands import Command
+from sitl.commands import FORCE_MAGIC, Command
 from sitl.copter import LandedState, Mode, Result, Severity
 from sitl.frames import Home, yaw_ned_to_enu
 from sitl.mavlink_endpoint import Address, MavlinkEndpoint, Message
@@ -338,7 +338,7 @@ class Px4Link(VehicleLink):
             if not self.offboard_available():
                 c.say(Severity.WARNING, "Arming denied: no offboard set-points")
                 return Result.DENIED
-        force = round(cmd.params[1]) == 21196
+        force = math.isfinite(cmd.params[1]) and round(cmd.params[1]) == FORCE_MAGIC
         return c.arm(force=force) if cmd.params[0] >= 0.5 else c.disarm(force=force)
 
     def _takeoff(self, cmd: Command) -> Result:
