@@ -28,11 +28,19 @@ PPO_CONTROLLERS: dict[str, bool | None] = {"ppo": None, "ppo-shielded": True}
 """The learned controllers, and whether each passes its set-points through the ORCA shield
 (None: as the policy file says, that is, as it was trained)."""
 
+FILTER_SUFFIX = "+filter"
+"""A controller name with this suffix flies behind the safety filter (`policies.safety`),
+as every controller does in the server; evaluations report both."""
+
+EVAL_CONTROLLERS = REPORT_ORDER + tuple(name + FILTER_SUFFIX for name in REPORT_ORDER)
+"""Every row an evaluation can fly: each controller alone, then behind the filter."""
+
 CONTROLLER_HELP = (
     "ppo = the shipped learned policy (a correction to ORCA's velocity in traffic); orca = "
     "guidance corrected by reciprocal velocity obstacles; ppo-shielded = the same policy "
     "with its set-points passed through ORCA again; guidance = straight lines "
-    "(see benchmarks/controller)"
+    "(see benchmarks/controller); NAME+filter = NAME behind the safety filter, as the server "
+    "flies it"
 )
 """What the names mean, for every command line that offers them."""
 
@@ -43,8 +51,14 @@ def make_controller(name: str, near_miss_m: float = 1.5,
 
     ``policy`` replaces the shipped PPO policy file. Raises ValueError for an
     unknown name, and `policies.ppo.PolicyFileError` when the PPO policy
-    cannot be loaded.
+    cannot be loaded. ``NAME+filter`` is NAME behind a `policies.safety.SafetyFilter`
+    for the same near-miss distance.
     """
+    if name.endswith(FILTER_SUFFIX):
+        from policies.safety import filtered
+
+        return filtered(make_controller(name.removesuffix(FILTER_SUFFIX), near_miss_m, policy),
+                        near_miss_m)
     if name == "guidance":
         from policies.guidance import GuidanceController
 
@@ -58,8 +72,8 @@ def make_controller(name: str, near_miss_m: float = 1.5,
 
         return PPOController(policy, near_miss_m=near_miss_m, shield=PPO_CONTROLLERS[name],
                              name=name)
-    raise ValueError(f"unknown controller {name!r}; known: {', '.join(CONTROLLERS)}")
+    raise ValueError(f"unknown controller {name!r}; known: {', '.join(EVAL_CONTROLLERS)}")
 
 
-__all__ = ["CONTROLLERS", "CONTROLLER_HELP", "PPO_CONTROLLERS", "REPORT_ORDER", "Controller",
-           "FleetObservation", "make_controller"]
+__all__ = ["CONTROLLERS", "CONTROLLER_HELP", "EVAL_CONTROLLERS", "FILTER_SUFFIX",
+           "PPO_CONTROLLERS", "REPORT_ORDER", "Controller", "FleetObservation", "make_controller"]

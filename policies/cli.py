@@ -15,7 +15,7 @@ import signal
 import sys
 from pathlib import Path
 
-from policies import CONTROLLER_HELP, REPORT_ORDER
+from policies import CONTROLLER_HELP, EVAL_CONTROLLERS, REPORT_ORDER
 
 
 def _command_line(group: str, kind: str, argv: list[str] | None = None) -> str:
@@ -377,8 +377,8 @@ def add_eval_subcommands(kinds: argparse._SubParsersAction) -> None:  # type: ig
     p.add_argument(
         "--controllers",
         nargs="+",
-        default=list(REPORT_ORDER),
-        choices=list(REPORT_ORDER),
+        default=list(EVAL_CONTROLLERS),
+        choices=list(EVAL_CONTROLLERS),
         help=CONTROLLER_HELP,
     )
     p.add_argument("--seeds", type=_positive, default=2, help="seeds 0..N-1 per row")

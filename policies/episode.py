@@ -71,6 +71,8 @@ class Episode:
             body_rates=tel.body_rates,
             available=np.full(n, pool.n_available),
             completed=pool.completed.copy(),
+            max_accel_mps2=np.full(n, self.sim.accel_limit_mps2),
+            telemetry_age_s=np.full(n, self.sim.time_s - tel.time_s),
         )
 
     def advance(self, setpoints: np.ndarray) -> TickEvents:

@@ -5,7 +5,7 @@ Scenario families:
 * ``thesis``: the thesis's waypoint pools, 6 nano quads, small bound
   ((-5, -5, 0.5), (5, 5, 5)) and large bound ((-20, -20, 0.5), (20, 20, 10)),
   20/60/100/200/500 waypoints, ``distance`` and ``sequential`` assignment;
-* ``swap``: antipodal swaps of N = 6, 12 and 20 quads (every path crosses the centre);
+* ``swap``: antipodal swaps of N = 6, 12, 20 and 50 quads (every path crosses the centre);
 * ``dense``: 6 quads (the server's 1.5 kg airframe) and 60 waypoints in the
   small bound, starting 2.5 near-miss distances apart. With nano quads it
   would be the thesis's own small-bound 60-waypoint pool; with the quad the
@@ -26,9 +26,9 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from policies import PPO_CONTROLLERS
+from policies import EVAL_CONTROLLERS, FILTER_SUFFIX, PPO_CONTROLLERS
 from policies.base import Controller
-from policies.bench import CONTROLLERS, machine_state, make_controller
+from policies.bench import machine_state, make_controller
 from policies.pool import LARGE_BOUND, SMALL_BOUND
 from policies.runner import EpisodeResult, run_episode, summarise
 from policies.scenarios import Scenario, antipodal_scenario, pool_scenario
@@ -50,7 +50,7 @@ distance mode. It reports sequential mode as 2-12x worse, without a table."""
 BOUNDS = {"small": SMALL_BOUND, "large": LARGE_BOUND}
 WAYPOINT_COUNTS = (20, 60, 100, 200, 500)
 MODES = ("distance", "sequential")
-SWAP_SIZES = (6, 12, 20)
+SWAP_SIZES = (6, 12, 20, 50)
 FAMILIES = ("thesis", "swap", "dense")
 
 
@@ -74,7 +74,7 @@ class EvalConfig:
 
     scenarios: tuple[str, ...] = ("thesis", "swap", "dense")
     """Family names and/or scenario names (see `protocol`)."""
-    controllers: tuple[str, ...] = CONTROLLERS
+    controllers: tuple[str, ...] = EVAL_CONTROLLERS
     seeds: int = 2
     waypoints: tuple[int, ...] = (20, 60)
     speed_nano_mps: float = 2.0
@@ -128,6 +128,11 @@ def protocol(cfg: EvalConfig) -> list[EvalScenario]:
     return [s for s in every if wanted(s)]
 
 
+def learned(name: str) -> bool:
+    """Whether the controller ``name`` (filtered or not) is a PPO policy."""
+    return name.removesuffix(FILTER_SUFFIX) in PPO_CONTROLLERS
+
+
 def _pool_builder(w: int, bound: str, mode: str, speed: float) -> Callable[[int], Scenario]:
     return lambda seed: pool_scenario(6, w, BOUNDS[bound], mode, seed, speed)
 
@@ -138,8 +143,9 @@ def _swap_builder(n: int, speed: float) -> Callable[[int], Scenario]:
 
 def _check(cfg: EvalConfig) -> None:
     for name in cfg.controllers:
-        if name not in CONTROLLERS:
-            raise ValueError(f"unknown controller {name!r}; choose from {', '.join(CONTROLLERS)}")
+        if name not in EVAL_CONTROLLERS:
+            raise ValueError(
+                f"unknown controller {name!r}; choose from {', '.join(EVAL_CONTROLLERS)}")
     if cfg.seeds < 1:
         raise ValueError(f"seeds must be at least 1, got {cfg.seeds}")
     bad = [w for w in cfg.waypoints if w < 1]
@@ -163,11 +169,11 @@ def run_evaluation(
     """
     _check(cfg)
     previous = _previous(out_dir, cfg) if keep else None
-    if previous and any(c in PPO_CONTROLLERS for c in cfg.controllers):
+    if previous and any(learned(c) for c in cfg.controllers):
         current = policy_id(cfg.policy)
         previous["runs"] = [
             r for r in previous["runs"]
-            if r["controller"] not in PPO_CONTROLLERS or r.get("policy_id") == current
+            if not learned(r["controller"]) or r.get("policy_id") == current
         ]
     scenarios = protocol(cfg)
     done = (
@@ -178,13 +184,13 @@ def run_evaluation(
     )
     todo = [(sc, name, seed) for sc in scenarios for name in cfg.controllers
             for seed in range(cfg.seeds) if (sc.name, name, seed) not in done]  # fmt: skip
-    policy = policy_id(cfg.policy) if any(t[1] in PPO_CONTROLLERS for t in todo) else None
+    policy = policy_id(cfg.policy) if any(learned(t[1]) for t in todo) else None
     tracks: dict[str, Any] = {}
     if previous and previous["trajectories"]["scenario"] == plot_name:
         tracks.update(previous["trajectories"]["by_controller"])
     runs, new_tracks = _fly_all(todo, cfg, plot_name, progress)
     for row in runs:
-        if row["controller"] in PPO_CONTROLLERS:
+        if learned(row["controller"]):
             row["policy_id"] = policy
     runs = [*(previous["runs"] if previous else []), *runs]
     tracks.update(new_tracks)
@@ -200,7 +206,7 @@ def run_evaluation(
             {"bound": b, "waypoints": w, "distance_m": d, "mission_time_s": t}
             for (b, w), (d, t) in THESIS_DISTANCE_MODE.items()
         ],
-        "summary": summary_rows(every, [c for c in CONTROLLERS if c in ran], runs),
+        "summary": summary_rows(every, [c for c in EVAL_CONTROLLERS if c in ran], runs),
         "runs": runs,
         "trajectories": {"scenario": plot_name, "seed": 0, "by_controller": tracks},
     }
@@ -393,6 +399,7 @@ def render_markdown(result: dict[str, Any]) -> str:
         )
         lines.append("")
     lines += _targets(summary)
+    lines += filter_targets(summary)
     return "\n".join(lines) + "\n"
 
 
@@ -423,6 +430,37 @@ def _targets(summary: list[dict[str, Any]]) -> list[str]:
             *_table(["scenario", "controller", "completion %",
                      "near-misses fewer than guidance %", "orca near-misses", "near-misses",
                      "collisions", "time vs guidance %", "time vs orca %"], rows), ""]  # fmt: skip
+
+
+def filter_targets(summary: list[dict[str, Any]]) -> list[str]:
+    """Each controller behind the filter against the safety issue's targets: no near-miss,
+    no collision, every waypoint; time no worse than orca behind the same filter."""
+    by = {(s["name"], s["controller"]): s for s in summary}
+    names = list(dict.fromkeys(s["name"] for s in summary))
+    rows = []
+    for name in names:
+        orca, gd = by.get((name, "orca" + FILTER_SUFFIX)), by.get((name, "guidance"))
+        for ctrl in EVAL_CONTROLLERS:
+            row = by.get((name, ctrl))
+            if row is None or not ctrl.endswith(FILTER_SUFFIX):
+                continue
+            met = (row["completion"] >= 1.0 and row["near_misses"] == 0
+                   and row["collisions"] == 0 and row["unfinished"] == 0)
+            faster = (orca is None or ctrl == "orca" + FILTER_SUFFIX
+                      or row["mission_time_s"] <= orca["mission_time_s"] + 1e-9)
+            rows.append([name, ctrl, _fmt(100.0 * row["completion"], 1),
+                         _fmt(row["near_misses"], 1), _fmt(row["collisions"], 0),
+                         _fmt(row["min_separation_m"], 2), _fmt(row["mission_time_s"], 1),
+                         _percent_over(row, orca), _percent_over(row, gd),
+                         "yes" if met and faster else "no"])
+    if not rows:
+        return []
+    return ["## Behind the safety filter, against the targets", "",
+            "Targets: 0 near-misses, 0 collisions, 100% completion; mission time no more than "
+            "orca+filter's (and within 10% of guidance in open pools).", "",
+            *_table(["scenario", "controller", "completion %", "near-misses", "collisions",
+                     "min sep m", "time s", "time vs orca+filter %", "time vs guidance %",
+                     "met"], rows), ""]
 
 
 def _percent_over(row: dict[str, Any], baseline: dict[str, Any] | None) -> str:

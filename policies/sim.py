@@ -147,6 +147,12 @@ class SwarmSim:
         self.distance_m = np.zeros(n_vehicles)
         self._last_pos = np.zeros((n_vehicles, 3))
 
+    @property
+    def accel_limit_mps2(self) -> float:
+        """The vehicles' horizontal acceleration limit [m/s^2] (WPNAV_ACCEL, or the braking
+        the airframe plans with when the velocity command is not limited)."""
+        return self._accel_xy if self._accel_xy is not None else self.model.limits.decel_xy_mps2
+
     # --- episode ---------------------------------------------------------------------
 
     def reset(self, starts: np.ndarray, seed: int | None = None) -> None:

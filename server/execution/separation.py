@@ -39,6 +39,8 @@ class Incident:
     """Closest centre-to-centre distance while inside [m]."""
     phases: tuple[str, str]
     """Each vehicle's phase when it began (flying, takeoff, landing, ...)."""
+    position: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    """Midpoint of the pair at its closest [m; ENU], for the map."""
 
     def as_dict(self) -> dict[str, object]:
         out = asdict(self)
@@ -46,6 +48,7 @@ class Incident:
         out["time_s"] = round(self.time_s, 2)
         out["vehicles"] = list(self.vehicles)
         out["phases"] = list(self.phases)
+        out["position"] = [round(c, 2) for c in self.position]
         return out
 
 
@@ -73,21 +76,23 @@ class SeparationMonitor:
         nearest, _ = tree.query(pts, k=2)
         self.min_separation_m = min(self.min_separation_m, float(nearest[:, 1].min()))
         close = tree.query_pairs(self.near_miss_m, output_type="ndarray")
-        inside: dict[tuple[int, int], float] = {}
+        inside: dict[tuple[int, int], tuple[float, tuple[float, float, float]]] = {}
         for a, b in close:
             d = float(np.linalg.norm(pts[a] - pts[b]))
-            inside[(int(ids[a]), int(ids[b]))] = d
+            mid = (pts[a] + pts[b]) / 2.0
+            inside[(int(ids[a]), int(ids[b]))] = (d, (float(mid[0]), float(mid[1]),
+                                                      float(mid[2])))
         fresh: list[Incident] = []
         phases = phases or {}
-        for pair, d in inside.items():
+        for pair, (d, mid) in inside.items():
             if pair in self._open:
                 incident = self._open[pair]
-                if incident is not None:
-                    incident.distance_m = min(incident.distance_m, d)
+                if incident is not None and d < incident.distance_m:
+                    incident.distance_m, incident.position = d, mid
                 continue
             self.near_misses += 1
             incident = Incident(time_s, pair, d, (phases.get(pair[0], "?"),
-                                                  phases.get(pair[1], "?")))
+                                                  phases.get(pair[1], "?")), mid)
             if len(self.incidents) < MAX_INCIDENTS_KEPT:
                 self.incidents.append(incident)
                 self._open[pair] = incident

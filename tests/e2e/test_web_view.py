@@ -204,6 +204,20 @@ def test_map_frame_time_at_50_vehicles_500_waypoints(
             assert 0.0 <= values["median"] <= values["p95"] <= values["max"], (scene, stat)
 
 
+def test_near_miss_incidents_show_on_the_map_and_in_the_mission_panel(
+    browser: Any, page_server: int, shots: Path
+) -> None:
+    """The synthetic 20-vehicle scene carries two incidents (see synthetic.js)."""
+    open_page(browser, page_server, "?synthetic=20x40")
+    wait(browser, lambda d: len(markers(d)) == 20, 10, "20 markers")
+    assert browser.execute_script("return swarmView.incidents()") == 2
+    assert text(browser, "m-incidents") == "2 (closer than 1.5 m)"
+    assert "near" in browser.find_element("id", "m-incidents").get_attribute("class")
+    items = texts(browser, "#m-incident-list li")
+    assert len(items) == 2 and "v11 ↔ v12" in items[0] and "1.20 m" in items[0]
+    browser.save_screenshot(str(shots / "web-view-incidents.png"))
+
+
 def test_example_mission_flown_from_the_page(browser: Any, live_stack: Stack, shots: Path) -> None:
     open_page(browser, live_stack.http_port, f"#token={live_stack.token}")  # as up prints it
     assert "token" not in browser.current_url, "the token is taken out of the address bar"

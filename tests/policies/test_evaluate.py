@@ -36,7 +36,7 @@ def test_protocol_covers_the_thesis_grid_swaps_and_dense_pool() -> None:
         assert sc.bounds == (SMALL_BOUND if r.bound == "small" else LARGE_BOUND)
     swaps = {r.name: r.build(0) for r in rows if r.family == "swap"}
     assert {k: s.n_vehicles for k, s in swaps.items()} == {"swap-6": 6, "swap-12": 12,
-                                                           "swap-20": 20}  # fmt: skip
+                                                           "swap-20": 20, "swap-50": 50}
     (dense,) = [r for r in rows if r.family == "dense"]
     sc = dense.build(0)
     assert (sc.n_vehicles, len(sc.waypoints), sc.bounds) == (6, 60, SMALL_BOUND)

@@ -187,6 +187,7 @@ async function main() {
     taskCounts: () => taskCounts(state.mission?.progress?.tasks),
     routes: () => (scene?.routes || []).filter((r) => r.path.length >= 1).length,
     targets: () => (scene?.targets || []).length,
+    incidents: () => (scene?.incidents || []).length,
     ready: false,
   };
   if (spec) { window.swarmView.ready = true; return; }

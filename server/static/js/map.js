@@ -20,7 +20,7 @@ export class MapView {
     this.canvas = canvas;
     this.ctx = canvas.getContext("2d");
     this.onChange = onChange;
-    this.scene = { vehicles: [], targets: [], routes: [], close: [], still: "" };
+    this.scene = { vehicles: [], targets: [], routes: [], close: [], still: "", incidents: [] };
     this.layer = document.createElement("canvas"); // grid, route paths, targets: redrawn
     this.layerKey = null; //                         only when they or the view change
     this.center = [0, 0];
@@ -109,6 +109,7 @@ export class MapView {
     ctx.clearRect(0, 0, this.width, this.height);
     ctx.drawImage(this.layer, 0, 0, this.width, this.height);
     this.drawLegs();
+    this.drawIncidents();
     this.drawClose();
     this.drawVehicles();
     this.drawScaleBar();
@@ -214,6 +215,24 @@ export class MapView {
           ctx.fillText(t.label, px + 7, py - 5);
         }
       }
+    }
+  }
+
+  /** Near-miss incidents where they happened: a red cross in a ring, with the pair's ids. */
+  drawIncidents() {
+    const { ctx } = this;
+    ctx.strokeStyle = "#d93025";
+    ctx.fillStyle = "#d93025";
+    ctx.lineWidth = 2;
+    ctx.font = "11px sans-serif";
+    for (const inc of this.scene.incidents || []) {
+      const [x, y] = this.toScreen(inc.x, inc.y);
+      ctx.beginPath();
+      ctx.arc(x, y, 7, 0, 2 * Math.PI);
+      ctx.moveTo(x - 4, y - 4); ctx.lineTo(x + 4, y + 4);
+      ctx.moveTo(x + 4, y - 4); ctx.lineTo(x - 4, y + 4);
+      ctx.stroke();
+      ctx.fillText(inc.label, x + 9, y - 6);
     }
   }
 

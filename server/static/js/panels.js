@@ -62,7 +62,26 @@ export function renderMission(mission, controller, closest) {
   $("m-closest").textContent = closest
     ? `${closest[0].id} ↔ ${closest[1].id}: ${fmt(closest[2])} m` : "–";
   $("m-closest").classList.toggle("near", Boolean(closest && closest[2] < CLOSE_M));
+  renderIncidents(mission ? p : null);
   renderResults(mission?.results);
+}
+
+const MAX_INCIDENTS_SHOWN = 50;
+/** Near-miss incidents: the count (red when any), then one line each, newest first. */
+function renderIncidents(progress) {
+  const count = progress?.near_misses;
+  const list = progress?.incidents || [];
+  const dd = $("m-incidents");
+  dd.textContent = count == null ? "–"
+    : count ? `${count} (closer than ${fmt(progress.near_miss_m)} m)` : "none";
+  dd.classList.toggle("near", Boolean(count));
+  const items = list.slice(-MAX_INCIDENTS_SHOWN).reverse().map((inc) => {
+    const li = document.createElement("li");
+    li.textContent = `${fmt(inc.time_s)} s  v${inc.vehicles[0]} ↔ v${inc.vehicles[1]}  `
+      + `${fmt(inc.distance_m, 2)} m  (${inc.phases.join(", ")})`;
+    return li;
+  });
+  $("m-incident-list").replaceChildren(...items);
 }
 
 function renderResults(results) {

@@ -139,7 +139,9 @@ export function buildScene({ vehicles, mission, plan, preview, roles }, tracks) 
   const source = preview ? identity(preview) : `${mission?.id}:${identity(plan)}`;
   const still = [source, targets.map((t) => t.state[0]).join(""),
     lines.map((l) => `${l.color}${l.path.length}`).join()].join("|");
-  return { vehicles: vs, targets, routes: lines, close: pairs, closest, still };
+  const incidents = preview ? [] : (mission?.progress?.incidents || [])
+    .map((inc) => ({ x: inc.position[0], y: inc.position[1], label: `${inc.vehicles.join("-")}` }));
+  return { vehicles: vs, targets, routes: lines, close: pairs, closest, still, incidents };
 }
 
 export function isStale(v) {

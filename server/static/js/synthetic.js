@@ -27,9 +27,15 @@ export function syntheticState(nVehicles, nWaypoints, seed = 0) {
       last_seen_s_ago: 0.05, position: [(rand() - 0.5) * 300, (rand() - 0.5) * 300, 10],
       velocity: [0, 0, 0] };
   });
+  // One near-miss incident per ten vehicles, between neighbouring ids, where the first was.
+  const incidents = Array.from({ length: Math.floor(nVehicles / 10) }, (_, k) => ({
+    time_s: 10 * (k + 1), vehicles: [10 * k + 1, 10 * k + 2], distance_m: 1.2,
+    phases: ["flying", "flying"], position: vehicles[10 * k].position,
+  }));
   const mission = { id: 0, name: `synthetic ${nVehicles}x${nWaypoints}`, status: "running",
     method: "synthetic", roles, results: null,
-    progress: { tasks, tasks_done: 0, tasks_total: nWaypoints, time_s: 0, vehicles: {} } };
+    progress: { tasks, tasks_done: 0, tasks_total: nWaypoints, time_s: 0, vehicles: {},
+      near_misses: incidents.length, near_miss_m: 1.5, incidents } };
   return { vehicles, mission, plan: { routes }, roles };
 }
 
