@@ -157,6 +157,8 @@ def _train_controller(args: argparse.Namespace) -> int:
         action_base=args.action_base,
         log_std_init=args.log_std_init,
         shield=args.shield,
+        safety_filter=args.safety_filter,
+        density_curriculum=args.density_curriculum,
         init_from=args.init_from,
         init_policy=args.init_policy,
         gate=args.gate or 0.0,
@@ -261,6 +263,16 @@ def add_train_subcommands(kinds: argparse._SubParsersAction) -> None:  # type: i
         "--shield", action="store_true", help="pass the policy's set-points through ORCA, in "
         "training as in flight: the correction can speed a vehicle up or steer it, but not "
         "into a neighbour"
+    )
+    p.add_argument(
+        "--safety-filter", action="store_true", help="fly every training step behind the "
+        "safety filter the server puts under every controller (policies/safety.py), so the "
+        "policy learns corrections that work with it; periodic evaluations fly behind it too"
+    )
+    p.add_argument(
+        "--density-curriculum", type=float, default=0.0, metavar="SHARE", help="raise the "
+        "traffic density from sparse to full over this share of the run (0: full from the "
+        "start)"
     )
     p.add_argument(
         "--gate", type=float, default=None, metavar="NEAR_MISSES", help="traffic gate: the "

@@ -68,11 +68,23 @@ class EnvConfig:
     end_on_collision: bool = True
     layout: LayoutConfig | None = None
     """None: the airframe's entry in `LAYOUTS`."""
+    safety_filter: bool = False
+    """Pass the set-points through the safety filter (`policies.safety`), as the server does,
+    so a policy learns corrections that work with it."""
 
 
 def draw_layout(n: int, model: str, layout: LayoutConfig, rng: np.random.Generator,
-                near_miss_m: float) -> Scenario:
-    """A random training layout for ``n`` vehicles of airframe ``model``, shifted at random."""
+                near_miss_m: float, density: float = 1.0) -> Scenario:
+    """A random training layout for ``n`` vehicles of airframe ``model``, shifted at random.
+
+    ``density`` in (0, 1] is the curriculum's: below 1 the volume is stretched by up to
+    1 / density, so early training sees sparse traffic and the full density comes later.
+    """
+    if density < 1.0:
+        lo, hi = layout.bound_scale_range
+        stretch = 1.0 / max(density, 0.25) ** 0.5
+        layout = replace(layout, bound_scale_range=(lo * stretch, hi * stretch),
+                         crossing_spacing_m=layout.crossing_spacing_m * stretch)
     scenario = _draw_local_layout(n, layout, rng, near_miss_m)
     h, up = layout.origin_offset_m
     offset = np.array([rng.uniform(-h, h), rng.uniform(-h, h), rng.uniform(0.0, up)])
@@ -125,6 +137,13 @@ class SwarmEnv(gym.Env):  # type: ignore[type-arg]
         self._fleet_obs: Any = None
         self._base = np.zeros((self.n, 3))
         self.scenario: Scenario | None = None
+        self.density = 1.0
+        """The curriculum's traffic density for the next layouts (see `draw_layout`)."""
+        self.safety = None
+        if cfg.safety_filter:
+            from policies.safety import FilterConfig, SafetyFilter
+
+            self.safety = SafetyFilter(FilterConfig.for_near_miss(self.near_miss_m))
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -136,11 +155,13 @@ class SwarmEnv(gym.Env):  # type: ignore[type-arg]
         scenario = (options or {}).get("scenario")
         if scenario is None:
             scenario = draw_layout(self.n, self.config.sim.model, self.layout, self._rng,
-                                   self.near_miss_m)
+                                   self.near_miss_m, self.density)
         self.scenario = scenario
         self.episode.start(scenario, int(self._rng.integers(2**31)))
         self._history[:] = 0.0
         self._grace = 0
+        if self.safety is not None:
+            self.safety.reset()
         pool = self.episode.pool
         assert pool is not None
         self._prev_target = pool.target.copy()
@@ -170,6 +191,8 @@ class SwarmEnv(gym.Env):  # type: ignore[type-arg]
         assert pool is not None and self._fleet_obs is not None
         action = np.asarray(action, dtype=float).reshape(self.n, 3)
         setpoints = cfg.action.setpoints(self._fleet_obs, action, self._base)
+        if self.safety is not None:
+            setpoints = self.safety.filter(self._fleet_obs, setpoints)
         self._history = np.roll(self._history, 1, axis=1)
         self._history[:, 0] = np.clip(action, -1.0, 1.0)
         held = pool.target.copy()

@@ -113,6 +113,12 @@ class TrainConfig:
     from instead of a fresh network: fine-tuning under another configuration."""
     threads: int = 1
     """torch threads: one, since more threads thrash on a shared 2-core machine."""
+    safety_filter: bool = False
+    """Fly every training step behind the safety filter (`policies.safety`), as the server
+    does; the periodic evaluations then fly every controller behind it too."""
+    density_curriculum: float = 0.0
+    """Share of the run over which traffic density rises from sparse to the layouts' own
+    (`policies.env.draw_layout`; 0: full density from the start)."""
     net_arch: list[int] = field(default_factory=lambda: list(NET_ARCH))
 
 
@@ -143,6 +149,7 @@ def make_vec_env(cfg: TrainConfig) -> VehicleVecEnv:
             observation=ObservationSpec(neighbours=cfg.neighbours),
             episode_len_sec=cfg.episode_len_sec,
             action=action_spec(cfg),
+            safety_filter=cfg.safety_filter,
         )
         envs.append(SwarmEnv(env_cfg, seed=cfg.seed * 1000 + k))
     return VehicleVecEnv(envs)
@@ -169,7 +176,7 @@ def eval_scenarios() -> list[tuple[str, Scenario]]:
 
 
 def evaluate_policy(policy: ActorPolicy | str | None, autopilot_hz: float = 240.0,
-                    seed: int = 0) -> dict[str, dict[str, float]]:
+                    seed: int = 0, safety_filter: bool = False) -> dict[str, dict[str, float]]:
     """Task metrics on `eval_scenarios` for ``policy``, or the classical controller of
     that name (None: the guidance law).
 
@@ -184,6 +191,10 @@ def evaluate_policy(policy: ActorPolicy | str | None, autopilot_hz: float = 240.
         controller = (GuidanceController() if policy is None
                       else make_controller(policy, near) if isinstance(policy, str)
                       else PPOController(policy, near_miss_m=near))
+        if safety_filter:
+            from policies.safety import filtered
+
+            controller = filtered(controller, near)
         results.append(run_episode(controller, scenario, sim, max_time_s=90.0, seed=seed))
     out = {f"{m}/{r.scenario}": summarise([r]) for (m, _), r in
            zip(eval_scenarios(), results, strict=True)}
@@ -261,6 +272,23 @@ def behaviour_clone(model: PPO, env: VecNormalize, cfg: TrainConfig) -> dict[str
         log.info("behaviour cloning epoch: mse %.4f over %d samples", np.mean(losses[-50:]),
                  len(xt))
     return {"samples": len(xt), "initial_mse": first, "final_mse": float(np.mean(losses[-50:]))}
+
+
+class DensityCurriculum(BaseCallback):
+    """Raises every training fleet's traffic density from sparse to full over the first
+    ``share`` of the run (`policies.env.draw_layout`)."""
+
+    def __init__(self, envs: list[SwarmEnv], total_steps: int, share: float) -> None:
+        super().__init__()
+        self.envs, self.total, self.share = envs, total_steps, share
+
+    def _on_rollout_start(self) -> None:
+        density = min(1.0, 0.25 + 0.75 * self.num_timesteps / (self.share * self.total))
+        for env in self.envs:
+            env.density = density
+
+    def _on_step(self) -> bool:
+        return True
 
 
 class CriticWarmup(BaseCallback):
@@ -361,7 +389,8 @@ class TrainingMonitor(BaseCallback):
         assert isinstance(model, PPO)
         vecnorm = model.get_env()
         assert isinstance(vecnorm, VecNormalize)
-        figures = evaluate_policy(export_policy(model, vecnorm, self.cfg))
+        figures = evaluate_policy(export_policy(model, vecnorm, self.cfg),
+                                  safety_filter=self.cfg.safety_filter)
         total = figures["all"]
         if in_training:
             for key in ("completion", "near_misses", "collisions", "mission_time_s"):
@@ -484,9 +513,11 @@ def train(cfg: TrainConfig, run_dir: Path, resume: bool = False,
     prior_wall = _previous_wall(run_dir) if resume else 0.0
     monitor = TrainingMonitor(run_dir, cfg, start_steps, prior_wall)
     started = time.monotonic()
-    baseline = evaluate_policy(None) if eval_policy else {}
+    baseline = evaluate_policy(None, safety_filter=cfg.safety_filter) if eval_policy else {}
     cloned: dict[str, float] = {}
     callbacks: list[BaseCallback] = [monitor]
+    if cfg.density_curriculum > 0.0:
+        callbacks.append(DensityCurriculum(venv.envs, cfg.total_steps, cfg.density_curriculum))
     if start_steps == 0:
         if cfg.bc_steps and not (resume and (ck / "latest.zip").is_file()):
             cloned = behaviour_clone(model, env, cfg)
@@ -636,8 +667,9 @@ def export_checkpoint(run_dir: Path, ship: bool = False, command: str | None = N
         "exported_from": "checkpoint",
         "action_changed_at_export": ({"trained_with": trained_action, "changed": action}
                                      if action else None),
-        "evaluation": ({"ppo": evaluate_policy(policy), "guidance": evaluate_policy(None),
-                        "orca": evaluate_policy("orca"),
+        "evaluation": ({"ppo": evaluate_policy(policy, safety_filter=cfg.safety_filter),
+                        "guidance": evaluate_policy(None, safety_filter=cfg.safety_filter),
+                        "orca": evaluate_policy("orca", safety_filter=cfg.safety_filter),
                         "note": "fixed scenarios of policies.train.eval_scenarios, flown at "
                                 "the SITL's 240 Hz autopilot rate"} if evaluate else {}),
         "torch": torch.__version__,

@@ -141,3 +141,30 @@ def test_filtered_controller_keeps_the_inner_name_and_resets_both() -> None:
     ctrl.safety.stats.ticks = 5
     ctrl.reset()
     assert ctrl.safety.stats.ticks == 0
+
+
+def test_training_steps_fly_behind_the_filter_when_asked() -> None:
+    """An environment with ``safety_filter`` passes the policy's set-points through it: full
+    actions toward a crossing stay apart, and the filter is seen to act."""
+    from policies.env import EnvConfig, SwarmEnv
+
+    env = SwarmEnv(EnvConfig(n_vehicles=6, sim=SimConfig(model="quad"), safety_filter=True),
+                   seed=3)
+    scene = antipodal_scenario(6, 8.0, spacing_m=3.0, max_speed_mps=5.0)
+    env.reset(options={"scenario": scene})
+    for _ in range(60):
+        env.step(np.zeros((6, 3)))
+    assert env.safety is not None and env.safety.stats.solves > 0
+    assert env.sim.safety.near_misses == 0 and env.sim.safety.collisions == 0
+    env.close()
+
+
+def test_the_density_curriculum_starts_sparse() -> None:
+    from policies.env import LAYOUTS, draw_layout
+
+    def spread(density: float) -> float:
+        rng = np.random.default_rng(4)
+        scene = draw_layout(12, "quad", LAYOUTS["quad"], rng, 1.5, density)
+        return float(np.ptp(scene.starts[:, 0]) + np.ptp(scene.starts[:, 1]))
+
+    assert spread(0.25) > 1.5 * spread(1.0)
