@@ -2,8 +2,9 @@
 
 The crossing mission sends six vehicles in a row each to the point mirrored
 across the row, so every path crosses every other near the middle: the
-guidance law flies them through each other, ORCA and the shipped policy keep
-them apart.
+guidance law alone (``guidance-unfiltered``: the safety filter off) flies them
+through each other; behind the safety filter, on by default, every controller
+keeps them apart.
 """
 
 from __future__ import annotations
@@ -25,8 +26,14 @@ EXAMPLES = Path(missions.__file__).parent / "examples"
 def controller(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -> Iterator[str]:
     """The server's controller, set through its environment before the stack starts."""
     name = getattr(request, "param", "ppo")
-    monkeypatch.setenv("SWARMLINK_CONTROLLER", name)
+    monkeypatch.setenv("SWARMLINK_CONTROLLER", name.removesuffix(UNFILTERED))
+    if name.endswith(UNFILTERED):
+        monkeypatch.setenv("SWARMLINK_SAFETY_FILTER", "false")
     yield name
+
+
+UNFILTERED = "-unfiltered"
+"""A controller name with this suffix flies with the safety filter off."""
 
 
 @pytest.mark.slow
@@ -52,9 +59,11 @@ delay of the server process was a 0.5 m error and one pair came inside 1.5 m."""
 
 @pytest.mark.slow
 @pytest.mark.parametrize("stack", [(6, CROSSING_SPEEDUP)], indirect=True)
-@pytest.mark.parametrize("controller", ["orca", "guidance", "ppo"], indirect=True)
+@pytest.mark.parametrize("controller", ["orca", "guidance", "ppo", "guidance-unfiltered"],
+                         indirect=True)
 def test_crossing_paths(controller: str, stack: Stack) -> None:
-    """ORCA and the policy finish the crossing apart; guidance flies vehicles into each other.
+    """Behind the filter every controller finishes the crossing apart (guidance only because
+    the filter acts); guidance without it flies vehicles into each other.
 
     Without avoidance the paths meet: vehicles that touch are crashed by the SITL
     (disarmed), and the server reports them lost and the mission failed.
@@ -63,8 +72,9 @@ def test_crossing_paths(controller: str, stack: Stack) -> None:
     with stack.client(10) as client:
         view = fly_to_the_end(stack, client, mission)
     results = view["results"]
-    assert results["controller"] == controller, results
-    if controller == "guidance":
+    assert results["controller"] == controller.removesuffix(UNFILTERED), results
+    if controller.endswith(UNFILTERED):
+        assert results["safety_filter"] == {"on": False}, results
         assert results["near_misses"] > 0, results
         lost = {k: v["detail"] for k, v in view["progress"]["vehicles"].items()
                 if v["phase"] == "lost"}  # fmt: skip
@@ -76,3 +86,5 @@ def test_crossing_paths(controller: str, stack: Stack) -> None:
     assert results["tasks_done"] == 6
     assert results["near_misses"] == 0, results
     assert results["min_separation_m"] >= results["near_miss_m"], results
+    if controller == "guidance":
+        assert results["safety_filter"]["ticks_changed"] > 0, results
