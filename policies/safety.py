@@ -27,8 +27,9 @@ keep their velocity and the controlled vehicle takes the whole constraint.
 set-point is held for at most ``tick_s``; (A2) each vehicle's velocity moves
 toward its set-point at no less than ``braking_share`` x its acceleration
 limit along the pair's normal (the SITL slews at WPNAV_ACCEL; half of it
-leaves room for turning), so a pair brakes at b = share x (a_i + a_j), and
-a vehicle facing an obstacle at share x a_i; (A3) position and
+leaves room for turning), so a pair that shares the change evenly brakes at
+b = share x (a_i + a_j) (unevenly: as fast as the busier vehicle allows),
+and a vehicle facing an obstacle at share x a_i; (A3) position and
 velocity errors stay within ``margin_m``; (A4) uncontrolled vehicles keep
 their velocity. Then a pair with h >= 0 at one tick has h >= 0 at the next,
 and no pair comes closer than ``separation_m``, as long as no slack is used.
@@ -39,11 +40,14 @@ then asks for the largest separating speed it can, and counts it
 guarantee on random dense scenes in the training simulation.
 
 **Deadlock.** A symmetric stand-off (head-on on one line, a ring closing on
-its centre) would brake to a stop on every side. Deterministically, a
-vehicle whose set-point the filter must change also gets a sideways
-component to its right of each conflicting neighbour (perpendicular to the
-normal, so it costs no separation): head-on pairs pass right side to right
-side and a crowd turns into a roundabout.
+its centre, two vehicles whose waypoints are closer than D) would brake to a
+stop on every side. Two deterministic rules break it: a vehicle whose
+set-point the filter must change also gets a sideways component to its
+right of each conflicting neighbour (perpendicular to the normal, so it
+costs no separation), so head-on pairs pass right side to right side and a
+crowd turns into a roundabout; and each vehicle weighs in the program by a
+priority drawn from its id, so of two vehicles blocking each other the
+lighter gives way and the other goes on.
 
 Neighbours come from a KD-tree (scipy's ``cKDTree``) within the braking
 horizon; the program is solved by OSQP (sparse, warm-started, widely used
@@ -54,6 +58,7 @@ own set-points.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 
@@ -70,6 +75,10 @@ EPS = 1e-3
 """OSQP's absolute and relative tolerance."""
 SOLVE_TOL_MPS = 0.02
 """Tightening of every constraint so OSQP's tolerance never lets a pair through [m/s]."""
+GOLDEN = (math.sqrt(5.0) - 1.0) / 2.0
+"""Spreads the vehicles' priorities (see `SafetyFilter._priority`)."""
+STALL_MPS = 1.0
+"""Below this speed a vehicle counts as stalled and its priority applies [m/s]."""
 MAX_ROUNDS = 4
 """Most programs per tick (constraint generation; see `SafetyFilter.filter`)."""
 MAX_SEPARATING_MPS = 2.0
@@ -103,12 +112,14 @@ class FilterConfig:
     max_descent_mps: float = 1.5
     tie_break: float = 0.5
     """Sideways component added to a filtered vehicle's set-point, as a share of its speed."""
+    priority_spread: float = 2.0
+    """Vehicles weigh 1 to 1 + this in the program, by id: the lighter gives way more."""
 
     def __post_init__(self) -> None:
         for label in ("separation_m", "accel_mps2", "braking_share", "tick_s"):
             if not getattr(self, label) > 0.0:
                 raise ValueError(f"{label} must be positive, got {getattr(self, label)}")
-        for label in ("margin_m", "latency_s", "response_s", "tie_break"):
+        for label in ("margin_m", "latency_s", "response_s", "tie_break", "priority_spread"):
             if getattr(self, label) < 0.0:
                 raise ValueError(f"{label} must be >= 0, got {getattr(self, label)}")
 
@@ -201,13 +212,14 @@ class SafetyFilter:
                             neginf=0.0)
         held = self._held_commands(obs)
         out = ref
-        pairs = self._pairs(obs, ref, held)
+        weight = self._priority(obs)
+        pairs = self._pairs(obs, ref, held, weight)
         if pairs is not None:
             active = self._violated(pairs, ref, obs)
             tie = active.copy()
             rounds = 0
             while active.any() and rounds < MAX_ROUNDS:
-                out = self._solve(obs, ref, pairs.subset(active), tie[active])
+                out = self._solve(obs, ref, pairs.subset(active), tie[active], weight)
                 rounds += 1
                 new = self._violated(pairs, out, obs) & ~active
                 if not new.any():
@@ -253,8 +265,8 @@ class SafetyFilter:
 
     # --- the barrier -------------------------------------------------------------------
 
-    def _pairs(self, obs: FleetObservation, ref: np.ndarray,
-               held: np.ndarray) -> _Pairs | None:
+    def _pairs(self, obs: FleetObservation, ref: np.ndarray, held: np.ndarray,
+               weight: np.ndarray) -> _Pairs | None:
         """Pairs within reach of each other's braking horizon, with their constraints.
 
         Reach is judged at the fastest each vehicle may fly after the program (its own
@@ -298,8 +310,15 @@ class SafetyFilter:
         closing = np.maximum(-np.einsum("ij,ij->i", normal, vel[i] - vel[j]),
                              -np.einsum("ij,ij->i", normal, commanded[i] - commanded[j]))
         obstacle = j >= n
-        # Both vehicles brake along the normal; an obstacle does not.
-        b = cfg.braking_share * (accel[i] + np.where(obstacle, 0.0, accel[j]))
+        # Both vehicles brake along the normal, each its share of the change (the lighter in
+        # the program the more); the pair brakes as fast as the busier one allows. An
+        # obstacle does not brake at all.
+        w = np.concatenate([weight, np.full(total - n, np.inf)])
+        share_i = w[j] / (w[i] + w[j])
+        share_i = np.where(obstacle, 1.0, share_i)
+        b = cfg.braking_share * np.where(
+            obstacle, accel[i],
+            np.minimum(accel[i] / share_i, accel[j] / np.maximum(1.0 - share_i, 1e-9)))
         h_dead = np.maximum(dead[i], dead[j])
         room = r - cfg.keep_out_m - np.maximum(closing, 0.0) * h_dead
         bound = np.where(room >= 0.0, np.sqrt(2.0 * b * np.maximum(room, 0.0)),
@@ -338,7 +357,7 @@ class SafetyFilter:
     # --- the program -------------------------------------------------------------------
 
     def _solve(self, obs: FleetObservation, ref: np.ndarray, pairs: _Pairs,
-               violated: np.ndarray) -> np.ndarray:
+               violated: np.ndarray, weight: np.ndarray) -> np.ndarray:
         """The set-points closest to ``ref`` (weighted) that satisfy every pair's bound;
         ``violated``: the pairs the controller's set-points violate (for the tie-break)."""
         cfg = self.config
@@ -350,7 +369,8 @@ class SafetyFilter:
         col = np.full(n, -1)
         col[members] = np.arange(members.size)
         k, m = members.size, pairs.i.size
-        weights = np.tile([1.0, 1.0, cfg.vertical_weight], k)
+        priority = weight[members]
+        weights = (priority[:, None] * np.array([1.0, 1.0, cfg.vertical_weight])).ravel()
         p_diag = np.concatenate([weights, np.full(m, SLACK_WEIGHT)])
         q = np.concatenate([-weights * want[members].ravel(), np.zeros(m)])
         rows, cols, vals = [], [], []
@@ -421,6 +441,16 @@ class SafetyFilter:
         scale = np.where(norm > 1e-9, self.config.tie_break * speed / np.maximum(norm, 1e-9),
                          0.0)
         want[:, :2] += side[:, :2] * scale
+
+    def _priority(self, obs: FleetObservation) -> np.ndarray:
+        """(N,) each vehicle's weight in the program. Moving vehicles weigh 1, so a pair shares
+        a change evenly; a stalled one weighs up to 1 + ``priority_spread`` by its id, spread
+        by the golden ratio so that neighbours rarely weigh the same: of two vehicles each
+        blocking the other's waypoint, the lighter gives way and the other goes on."""
+        ids = np.asarray(self._ids(obs), dtype=float)
+        speed = np.linalg.norm(np.nan_to_num(np.asarray(obs.velocities, dtype=float)), axis=1)
+        stall = np.clip(1.0 - speed / STALL_MPS, 0.0, 1.0)
+        return 1.0 + self.config.priority_spread * np.mod(ids * GOLDEN, 1.0) * stall
 
     @staticmethod
     def _brake_fallback(ref: np.ndarray) -> np.ndarray:
