@@ -298,7 +298,8 @@ class Executor:
         self, mission: Mission, progress: MissionProgress, v: VehicleProgress
     ) -> None:
         sysid = v.vehicle_id
-        if not await self._take_control(progress, v):
+        # ArduPilot takes off in GUIDED; PX4 from Hold (AUTO.TAKEOFF), OFFBOARD comes after
+        if not await self._take_control(progress, v, self.commander.adapter(sysid).takeoff_role):
             return
         try:
             await self.commander.arm(sysid)
@@ -317,15 +318,17 @@ class Executor:
         self._controlled(progress, v, "flying", "in the air, GUIDED", kind="rejoined")
         self._start_task(mission, progress, v)
 
-    async def _take_control(self, progress: MissionProgress, v: VehicleProgress) -> bool:
-        """Failsafe, telemetry rate and GUIDED, which every vehicle needs before it is flown;
-        False (and the vehicle failed) when one of them is refused."""
+    async def _take_control(
+        self, progress: MissionProgress, v: VehicleProgress, role: str = "GUIDED"
+    ) -> bool:
+        """Failsafe, telemetry rate and GUIDED (or ``role``), which every vehicle needs before
+        it is flown; False (and the vehicle failed) when one of them is refused."""
         sysid = v.vehicle_id
         try:
             await self._arm_failsafe(progress, sysid)
             await self._read_limits(progress, sysid)
             await self.commander.set_rate(sysid, 32, self.settings.telemetry_hz)
-            await self.commander.set_mode(sysid, "GUIDED")
+            await self.commander.set_mode(sysid, role)
         except CommandError as exc:
             self._vehicle_failed(progress, v, str(exc))
             return False
@@ -590,6 +593,9 @@ class Executor:
             return
         if v.phase == "takeoff" and state.position[2] >= 0.9 * mission.takeoff_alt_m:
             v.phase = "flying"
+            if state.mode != "GUIDED":  # took off in another mode (PX4: AUTO.TAKEOFF)
+                self._hb_mark[v.vehicle_id] = math.inf  # until the vehicle confirms GUIDED
+                self._spawn(self._mode(progress, v, "GUIDED"))
             self._start_task(mission, progress, v)
         elif v.phase == "flying":
             self._update_task(mission, progress, v, state.position, state.time_s)

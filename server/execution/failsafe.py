@@ -8,6 +8,10 @@ quiet; if the server dies, every vehicle it flies returns and lands by itself.
 The previous values are kept (in the mission's progress, so they survive a
 crash) and written back when the server releases the vehicle.
 
+PX4 has no watched id: any ground station's heartbeat keeps its datalink up, and
+NAV_DLL_ACT (2 RTL, 3 land) is taken after COM_DL_LOSS_T seconds without one. The
+parameters come from the vehicle's autopilot adapter (:mod:`server.autopilots`).
+
 The timeout is configured in wall seconds and written in the vehicle's seconds:
 a simulator running at ``--speedup`` k counts k of its seconds per wall second,
 so it gets k times the value (within ArduCopter's 2-120 s). A real vehicle's
@@ -21,9 +25,12 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import math
 from dataclasses import dataclass
 from typing import Any
 
+from server.autopilots import FailsafeParams, adapter_for
+from server.autopilots.px4 import INT_TYPES
 from server.mavlink.params import ParamClient
 from server.mavlink.vehicles import VehicleRegistry, VehicleState
 
@@ -34,6 +41,7 @@ ACTIONS = {"rtl": 1, "land": 5}
 TIMEOUT_RANGE_S = (2.0, 120.0)
 """FS_GCS_TIMEOUT's range in ArduCopter [s]."""
 NAMES = ("SYSID_MYGCS", "FS_GCS_ENABLE", "FS_GCS_TIMEOUT")
+"""ArduCopter's failsafe parameters (other autopilots: their adapter's)."""
 RATE_WAIT_S = 3.0
 """Longest wait for enough telemetry to know a vehicle's clock rate [s, wall]."""
 RAISE_ABOVE = 1.1
@@ -57,30 +65,44 @@ class Written:
     """Vehicle seconds per wall second."""
 
 
-def timeout_for(timeout_s: float, rate: float | None) -> float:
+def timeout_for(
+    timeout_s: float, rate: float | None, limits: tuple[float, float] = TIMEOUT_RANGE_S
+) -> float:
     """FS_GCS_TIMEOUT [s, vehicle] lasting ``timeout_s`` wall seconds at ``rate`` (None: 1)."""
-    low, high = TIMEOUT_RANGE_S
+    low, high = limits
     return round(min(max(timeout_s * max(rate or 1.0, 1.0), low), high), 1)
 
 
-def timeout_now(timeout_s: float, rate: float, written: float) -> float | None:
+def _whole(value: float, param_type: int) -> float:
+    """An integer parameter's timeout rounded up (PX4's COM_DL_LOSS_T is whole seconds)."""
+    return float(math.ceil(value)) if param_type in INT_TYPES else value
+
+
+def timeout_now(
+    timeout_s: float, rate: float, written: float, limits: tuple[float, float] = TIMEOUT_RANGE_S
+) -> float | None:
     """The FS_GCS_TIMEOUT to write now at ``rate``; None while ``written`` still fits.
 
     Too short a timeout sends the vehicle home between heartbeats, so any real excess
     is rewritten; a long one only delays the failsafe, so it waits for a halving.
     """
-    needed = timeout_for(timeout_s, rate)
+    needed = timeout_for(timeout_s, rate, limits)
     if needed > written * RAISE_ABOVE or needed < written * LOWER_BELOW:
         return needed
     return None
+
+
+RATE_MIN_WALL_S = 1.0
+"""Wall seconds of telemetry a clock rate is judged on before arming: over half a second a
+vehicle that started starved (a busy machine) read as a third of its speed-up."""
 
 
 def _rate(state: VehicleState | None) -> float | None:
     """The recent clock rate, else the one since the anchor (telemetry that paused)."""
     if state is None:
         return None
-    recent = state.recent_clock_rate()
-    return recent if recent is not None else state.clock_rate()
+    recent = state.recent_clock_rate(min_wall_s=RATE_MIN_WALL_S)
+    return recent if recent is not None else state.clock_rate(RATE_MIN_WALL_S)
 
 
 class FailsafeGuard:
@@ -106,6 +128,10 @@ class FailsafeGuard:
         """Per armed vehicle, the timeout written last (never the values saved to restore)."""
         self._warned: set[int] = set()
 
+    def _params(self, sysid: int) -> FailsafeParams:
+        state = self.registry.vehicles.get(sysid)
+        return adapter_for(state.autopilot if state is not None else None).failsafe
+
     async def vehicle_timeout_s(self, sysid: int) -> tuple[float, float]:
         """The FS_GCS_TIMEOUT to write, ``timeout_s`` wall seconds on the vehicle's clock,
         and the clock rate it is for (1 when telemetry is too short to tell)."""
@@ -115,7 +141,8 @@ class FailsafeGuard:
             if rate is not None:
                 break
             await asyncio.sleep(0.1)
-        return timeout_for(self.timeout_s, rate), rate or 1.0
+        limits = self._params(sysid).timeout_range_s
+        return timeout_for(self.timeout_s, rate, limits), rate or 1.0
 
     async def arm(self, sysid: int, saved: Saved | None = None) -> tuple[Saved, str]:
         """Set the failsafe on ``sysid``; returns the values to restore and what was done.
@@ -125,16 +152,16 @@ class FailsafeGuard:
         """
         self.written.pop(sysid, None)
         self._warned.discard(sysid)
+        fp = self._params(sysid)
         timeout, rate = await self.vehicle_timeout_s(sysid)
-        want = {
-            "SYSID_MYGCS": float(self.system_id),
-            "FS_GCS_ENABLE": float(ACTIONS[self.action]),
-            "FS_GCS_TIMEOUT": timeout,
-        }
-        current = {name: await self.params.read(sysid, name) for name in NAMES}
+        want = {fp.action: float(fp.actions[self.action]), fp.timeout: timeout}
+        if fp.watched is not None:
+            want[fp.watched] = float(self.system_id)
+        current = {name: await self.params.read(sysid, name) for name in fp.names}
+        want[fp.timeout] = timeout = _whole(timeout, current[fp.timeout].param_type)
         keep = saved or {n: {"value": p.value, "type": p.param_type} for n, p in current.items()}
         changes = []
-        for name in NAMES:
+        for name in fp.names:
             before = current[name]
             if before.value != want[name]:
                 await self.params.set(sysid, name, want[name], before.param_type)
@@ -156,22 +183,24 @@ class FailsafeGuard:
         if written is None or rate is None:
             return []
         events = []
-        new = timeout_now(self.timeout_s, rate, written.timeout_s)
-        if new is not None:
-            kind = int(saved["FS_GCS_TIMEOUT"]["type"])
-            await self.params.set(sysid, "FS_GCS_TIMEOUT", new, kind)
+        fp = self._params(sysid)
+        new = timeout_now(self.timeout_s, rate, written.timeout_s, fp.timeout_range_s)
+        if new is not None and fp.timeout in saved:
+            kind = int(saved[fp.timeout]["type"])
+            new = _whole(new, kind)
+            await self.params.set(sysid, fp.timeout, new, kind)
             self.written[sysid] = Written(new, rate)
             detail = (
-                f"FS_GCS_TIMEOUT {written.timeout_s:g} -> {new:g} s "
+                f"{fp.timeout} {written.timeout_s:g} -> {new:g} s "
                 f"(clock {written.rate:.1f}x -> {rate:.1f}x)"
             )
             log.info("vehicle %d: %s", sysid, detail)
             events.append(("failsafe_updated", detail))
-        longest = TIMEOUT_RANGE_S[1] / rate
+        longest = fp.timeout_range_s[1] / rate
         if longest < SHORT_BEATS * self.heartbeat_s and sysid not in self._warned:
             self._warned.add(sysid)
             detail = (
-                f"clock {rate:.0f}x: FS_GCS_TIMEOUT {TIMEOUT_RANGE_S[1]:g} s lasts "
+                f"clock {rate:.0f}x: {fp.timeout} {fp.timeout_range_s[1]:g} s lasts "
                 f"{longest:.2f} s of wall time, under {SHORT_BEATS} heartbeats"
             )
             log.warning("vehicle %d: %s", sysid, detail)
@@ -182,7 +211,8 @@ class FailsafeGuard:
         """Write ``saved`` back (the failsafe first, the watched ground station last)."""
         self.written.pop(sysid, None)
         done = []
-        for name in ("FS_GCS_ENABLE", "FS_GCS_TIMEOUT", "SYSID_MYGCS"):
+        fp = self._params(sysid)
+        for name in (fp.action, fp.timeout, *([fp.watched] if fp.watched else [])):
             if name in saved:
                 entry = saved[name]
                 await self.params.set(sysid, name, entry["value"], int(entry["type"]))

@@ -9,8 +9,9 @@ from collections.abc import Callable
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from missions.frames import enu_to_ned
+from server.autopilots import Autopilot, adapter_for
 from server.mavlink.link import MavlinkLink
-from server.mavlink.vehicles import MODE_NUMBERS, VehicleRegistry, VehicleState
+from server.mavlink.vehicles import VehicleRegistry, VehicleState
 
 log = logging.getLogger(__name__)
 
@@ -34,6 +35,13 @@ class CommandError(RuntimeError):
 Goal = Callable[[VehicleState], bool]
 """Whether a vehicle's telemetry shows the state a command was meant to reach."""
 
+PRIME_S = 1.0
+"""Vehicle seconds of set-points streamed before asking PX4 for OFFBOARD."""
+PRIME_CAP_S = 3.0
+"""Longest wall wait for those vehicle seconds (a vehicle whose clock stands still) [s]."""
+STREAM_PERIOD_S = 0.02
+"""Wall seconds between the hold set-points of that stream (above 2 Hz at any speed-up
+up to 25x)."""
 CLIMB_MPS = 0.2
 """Climb rate that shows a take-off under way [m/s, up]."""
 AIRBORNE_M = 0.5
@@ -120,24 +128,64 @@ class Commander:
         state = self.registry.vehicles.get(sysid)
         return goal is not None and state is not None and goal(state)
 
+    def adapter(self, sysid: int) -> Autopilot:
+        """The autopilot adapter of ``sysid`` (from its heartbeat)."""
+        state = self.registry.vehicles.get(sysid)
+        return adapter_for(state.autopilot if state is not None else None)
+
     async def set_mode(self, sysid: int, mode: str) -> None:
-        """Switch to an ArduCopter mode by name (e.g. ``GUIDED``)."""
-        await self.command(
-            sysid,
-            mavlink2.MAV_CMD_DO_SET_MODE,
-            mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-            MODE_NUMBERS[mode],
-            goal=lambda s: s.mode == mode,
-        )
+        """Put the vehicle in a role by its ArduPilot name (``GUIDED``, ``LOITER``, ...).
+
+        A PX4 vehicle enters GUIDED (OFFBOARD) only while set-points stream: a hold
+        set-point streams from before the switch until it is confirmed.
+        """
+        adapter = self.adapter(sysid)
+        try:
+            params = adapter.mode_params(mode)
+        except KeyError:
+            raise CommandError(f"vehicle {sysid}: {adapter.name} has no mode for {mode}") from None
+        stream = None
+        if mode == "GUIDED" and adapter.setpoints_before_guided:
+            stream = asyncio.get_running_loop().create_task(self._hold_setpoints(sysid))
+            await self._vehicle_seconds(sysid, PRIME_S)
+        try:
+            await self.command(
+                sysid, mavlink2.MAV_CMD_DO_SET_MODE, *params, goal=lambda s: s.mode == mode
+            )
+        finally:
+            if stream is not None:
+                stream.cancel()
+
+    async def _hold_setpoints(self, sysid: int) -> None:
+        """Stream zero-velocity set-points every ``STREAM_PERIOD_S`` of wall time (until
+        cancelled): what PX4 wants to see before it enters OFFBOARD."""
+        while True:
+            state = self.registry.vehicles.get(sysid)
+            self.velocity(sysid, state.time_s if state is not None else 0.0, (0.0, 0.0, 0.0))
+            await asyncio.sleep(STREAM_PERIOD_S)
+
+    async def _vehicle_seconds(self, sysid: int, seconds: float) -> None:
+        """Wait until ``seconds`` of the vehicle's clock have passed (at most PRIME_CAP_S wall)."""
+        state = self.registry.vehicles.get(sysid)
+        start = state.time_s if state is not None else 0.0
+        loop = asyncio.get_running_loop()
+        deadline = loop.time() + PRIME_CAP_S
+        while loop.time() < deadline:
+            state = self.registry.vehicles.get(sysid)
+            if state is not None and state.time_s - start >= seconds:
+                return
+            await asyncio.sleep(STREAM_PERIOD_S)
 
     async def arm(self, sysid: int) -> None:
         await self.command(sysid, mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 1, goal=lambda s: s.armed)
 
     async def takeoff(self, sysid: int, altitude_m: float) -> None:
-        """Take off to ``altitude_m`` above home."""
-        await self.command(
-            sysid, mavlink2.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, altitude_m, goal=climbing
-        )
+        """Take off to ``altitude_m`` above home (PX4: to that height AMSL, in AUTO.TAKEOFF)."""
+        state = self.registry.vehicles.get(sysid)
+        home = state.home_amsl_m if state is not None else None
+        alt = self.adapter(sysid).takeoff_param7(altitude_m, home)
+        await self.command(sysid, mavlink2.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, alt,
+                           goal=climbing)  # fmt: skip
 
     async def land(self, sysid: int) -> None:
         await self.command(sysid, mavlink2.MAV_CMD_NAV_LAND, goal=lambda s: s.mode == "LAND")

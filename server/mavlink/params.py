@@ -1,7 +1,8 @@
 """Parameters of a vehicle: read one (PARAM_REQUEST_READ), set one and check its echo (PARAM_SET).
 
 Both wait a bounded time for the PARAM_VALUE and retry, as a ground station
-does; an echo that differs from the value sent (the vehicle clipped or refused
+does; values are encoded as the vehicle's autopilot does (PX4: integers bytewise);
+an echo that differs from the value sent (the vehicle clipped or refused
 it) is an error, not a success.
 """
 
@@ -12,6 +13,7 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
+from server.autopilots import Autopilot, adapter_for
 from server.mavlink.commands import CommandError
 from server.mavlink.link import MavlinkLink
 from server.mavlink.vehicles import VehicleRegistry
@@ -59,7 +61,12 @@ class ParamClient:
             )
         except TimeoutError:
             return None
-        return ParamValue(float(msg.param_value), int(msg.param_type))
+        kind = int(msg.param_type)
+        return ParamValue(self._adapter(sysid).decode(float(msg.param_value), kind), kind)
+
+    def _adapter(self, sysid: int) -> Autopilot:
+        state = self.registry.vehicles.get(sysid)
+        return adapter_for(state.autopilot if state is not None else None)
 
     async def read(self, sysid: int, name: str) -> ParamValue:
         """``name`` of vehicle ``sysid``; :class:`CommandError` if it never answers."""
@@ -74,7 +81,8 @@ class ParamClient:
     async def set(self, sysid: int, name: str, value: float, param_type: int) -> ParamValue:
         """Set ``name`` and check the echo; :class:`CommandError` if refused or unanswered."""
         for _ in range(self.retries):
-            msg = self.link.mav.param_set_encode(sysid, 1, name.encode(), value, param_type)
+            sent = self._adapter(sysid).encode(value, param_type)  # PX4: integers bytewise
+            msg = self.link.mav.param_set_encode(sysid, 1, name.encode(), sent, param_type)
             self.link.send(sysid, msg)
             echo = await self._value(sysid, name)
             if echo is None:

@@ -17,16 +17,11 @@ from dataclasses import dataclass, field
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from missions.frames import ned_to_enu
+from server.autopilots import Autopilot, adapter_for
 from server.mavlink.link import Address
 
 log = logging.getLogger(__name__)
 
-COPTER_MODES = {
-    number: entry.name.removeprefix("COPTER_MODE_")
-    for number, entry in mavlink2.enums["COPTER_MODE"].items()
-    if not entry.name.endswith("ENUM_END")
-}
-MODE_NUMBERS = {name: number for number, name in COPTER_MODES.items()}
 _NOT_VEHICLES = {mavlink2.MAV_TYPE_GCS, mavlink2.MAV_TYPE_ONBOARD_CONTROLLER}
 CLOCK_WINDOW_S = 3.0
 """How far back the recent clock rate looks [s, wall]."""
@@ -43,8 +38,13 @@ class VehicleState:
     system_id: int
     address: Address
     mode: str = "UNKNOWN"
+    """The role its mode plays, in the server's (ArduPilot's) names: GUIDED, LOITER, LAND, ..."""
+    native_mode: str = "UNKNOWN"
+    """Its mode as its autopilot names it (PX4: OFFBOARD, LOITER for AUTO.LOITER, ...)."""
     autopilot: int | None = None
     """MAV_AUTOPILOT of its heartbeat (ArduPilot, PX4, ...); None before the first one."""
+    home_amsl_m: float | None = None
+    """Altitude of its home [m AMSL], from GLOBAL_POSITION_INT (alt - relative_alt)."""
     armed: bool = False
     position: tuple[float, float, float] | None = None
     """Position [m; mission ENU]."""
@@ -107,11 +107,18 @@ class VehicleState:
             return None
         return (clock1 - clock0) / (wall1 - wall0)
 
+    @property
+    def adapter(self) -> Autopilot:
+        """Its autopilot's adapter (ArduPilot's until a heartbeat says otherwise)."""
+        return adapter_for(self.autopilot)
+
     def public(self) -> dict[str, object]:
         """The JSON-friendly view served by the API."""
         return {
             "id": self.system_id,
             "mode": self.mode,
+            "autopilot": self.adapter.name,
+            "native_mode": self.native_mode,
             "armed": self.armed,
             "position": self.position,
             "velocity": self.velocity,
@@ -238,7 +245,7 @@ class VehicleRegistry:
         state.heartbeats += 1
         state.autopilot = msg.autopilot
         state.armed = bool(msg.base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED)
-        state.mode = COPTER_MODES.get(msg.custom_mode, f"MODE_{msg.custom_mode}")
+        state.mode, state.native_mode = state.adapter.modes(msg)
 
     def _local_position(self, state: VehicleState, msg: mavlink2.MAVLink_message) -> None:
         state.position = ned_to_enu((msg.x, msg.y, msg.z))
@@ -250,6 +257,7 @@ class VehicleRegistry:
     def _global_position(self, state: VehicleState, msg: mavlink2.MAVLink_message) -> None:
         state.lat_deg = msg.lat / 1e7
         state.lon_deg = msg.lon / 1e7
+        state.home_amsl_m = (msg.alt - msg.relative_alt) / 1000.0
 
     def _attitude(self, state: VehicleState, msg: mavlink2.MAVLink_message) -> None:
         state.attitude = (msg.roll, msg.pitch, msg.yaw)
