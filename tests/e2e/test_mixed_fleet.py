@@ -6,14 +6,18 @@ datalink-loss failsafe armed before flight. Every task is done, and done once.""
 from __future__ import annotations
 
 import json
+import signal
+import subprocess
 import sys
+import time
 from collections import Counter
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
 import httpx
 import pytest
+from pymavlink import mavutil
 
 from tests.e2e.conftest import Stack, running
 from tests.e2e.test_waypoint_mission import _when_all_down, fly
@@ -75,3 +79,78 @@ def test_a_mixed_ardupilot_and_px4_fleet_flies_one_mission(mixed: Stack) -> None
     assert {fleet[k]["autopilot"] for k in ARDUPILOT} == {"ardupilot"}
     assert all(not v["armed"] for v in fleet.values()), fleet
     assert {fleet[k]["native_mode"] for k in PX4} == {"LAND"}  # AUTO.LAND, shown as PX4 names it
+
+
+def _px4_mode(stack: Stack, k: int) -> tuple[bool, str]:
+    """(armed, PX4 mode name) of vehicle ``k``'s latest heartbeat at the ground station."""
+    states = stack.gcs.states.get(k)
+    if not states:
+        return (False, "UNKNOWN")
+    armed, custom = states[-1]
+    return armed, str(mavutil.interpret_px4_mode(0, custom))
+
+
+def _wait(check: Callable[[], bool], timeout_s: float, what: str, stack: Stack) -> None:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        try:
+            if check():
+                return
+        except httpx.HTTPError:
+            pass
+        time.sleep(0.2)
+    raise AssertionError(f"timed out after {timeout_s} s waiting for {what}\n{stack.logs()}")
+
+
+@pytest.mark.slow
+def test_px4_vehicles_pause_resume_and_return_by_themselves_when_the_server_dies(
+    mixed: Stack,
+) -> None:
+    """Pause holds PX4 vehicles in Hold, resume takes them back to OFFBOARD; killed, the
+    server's set-points stop (COM_OF_LOSS_T: position mode) and then its heartbeat
+    (NAV_DLL_ACT, armed by the server: RTL), and they land by themselves; restarted, the
+    server finds the mission interrupted and aborts it."""
+    mission = {"name": "px4-hold", "hold_s": 600.0, "takeoff_alt_m": 8.0,
+               "vehicles": [{"id": k} for k in PX4],
+               "waypoints": [[5.0 * (k - 1), 20.0, 8.0] for k in PX4]}  # fmt: skip
+    with mixed.client(30) as client:
+        mixed.wait_ready(client)
+        reply = client.post("/missions", json=mission)
+        assert reply.status_code == 201, reply.text
+        mission_id = reply.json()["id"]
+
+        def phases() -> set[str]:
+            view = client.get(f"/missions/{mission_id}").json()
+            return {v["phase"] for v in view["progress"]["vehicles"].values()}
+
+        _wait(lambda: phases() == {"flying"}, 120, "the PX4 vehicles flying", mixed)
+        _wait(lambda: all(_px4_mode(mixed, k) == (True, "OFFBOARD") for k in PX4), 30,
+              "OFFBOARD", mixed)  # fmt: skip
+        assert client.post(f"/missions/{mission_id}/pause").status_code == 200
+        _wait(lambda: all(_px4_mode(mixed, k) == (True, "LOITER") for k in PX4), 30,
+              "Hold (AUTO.LOITER) while paused", mixed)  # fmt: skip
+        assert client.post(f"/missions/{mission_id}/resume").status_code == 200
+        _wait(lambda: all(_px4_mode(mixed, k) == (True, "OFFBOARD") for k in PX4), 30,
+              "OFFBOARD again after resume", mixed)  # fmt: skip
+
+    server = mixed.procs[0]
+    server.send_signal(signal.SIGKILL)
+    server.wait(timeout=10)
+    _wait(lambda: all(_px4_mode(mixed, k)[1] in ("POSCTL", "RTL") for k in PX4), 20,
+          "offboard lost: position mode", mixed)  # fmt: skip
+    _wait(lambda: all(_px4_mode(mixed, k)[1] == "RTL" for k in PX4), 60,
+          "datalink lost: RTL (NAV_DLL_ACT)", mixed)  # fmt: skip
+    _wait(lambda: not any(_px4_mode(mixed, k)[0] for k in PX4), 120, "landed, disarmed", mixed)
+    assert all(mixed.gcs.altitude(k) < 0.5 for k in PX4)
+
+    log = (mixed.tmp / "server-restarted.log").open("w")
+    restarted = subprocess.Popen(mixed.server_command(), stdout=log, stderr=subprocess.STDOUT)
+    try:
+        with mixed.client(30) as client:
+            _wait(lambda: client.get("/health").status_code == 200, 120, "the restart", mixed)
+            assert client.get(f"/missions/{mission_id}").json()["status"] == "interrupted"
+            reply = client.post(f"/missions/{mission_id}/abort")
+            assert reply.status_code == 200 and reply.json()["status"] == "aborted"
+    finally:
+        restarted.terminate()
+        restarted.wait(timeout=30)
