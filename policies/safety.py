@@ -47,7 +47,9 @@ right of each conflicting neighbour (perpendicular to the normal, so it
 costs no separation), so head-on pairs pass right side to right side and a
 crowd turns into a roundabout; and each vehicle weighs in the program by a
 priority drawn from its id, so of two vehicles blocking each other the
-lighter gives way and the other goes on.
+lighter gives way more. Two waypoints closer together than D cannot both be
+held at once: one vehicle waits near its own until the other has gone
+(the pools of 200 quads leave a few such pairs; see benchmarks/controller).
 
 Neighbours come from a KD-tree (scipy's ``cKDTree``) within the braking
 horizon; the program is solved by OSQP (sparse, warm-started, widely used
@@ -78,9 +80,12 @@ SOLVE_TOL_MPS = 0.02
 GOLDEN = (math.sqrt(5.0) - 1.0) / 2.0
 """Spreads the vehicles' priorities (see `SafetyFilter._priority`)."""
 STALL_MPS = 1.0
-"""Below this speed a vehicle counts as stalled and its priority applies [m/s]."""
+"""Below this closing speed a pair counts its held command only in part [m/s]."""
 MAX_ROUNDS = 4
 """Most programs per tick (constraint generation; see `SafetyFilter.filter`)."""
+SEPARATE_S = 0.5
+"""A pair inside its margin is asked to leave it within this time [s] (no faster: a harder push
+makes the pair swing in and out of the margin from tick to tick)."""
 MAX_SEPARATING_MPS = 2.0
 """Largest separating speed asked of a pair already inside its margin [m/s]."""
 
@@ -305,10 +310,13 @@ class SafetyFilter:
         r = np.maximum(np.linalg.norm(d, axis=1), 1e-6)
         normal = d / r[:, None]
         # During the dead time the velocity moves from where it is toward the command the
-        # autopilot holds (last tick's set-point): the pair closes at up to the larger.
+        # autopilot holds (last tick's set-point): the pair closes at up to the larger. A
+        # pair that is hardly closing yet counts the held command in proportion, so that a
+        # stand-off does not swing between "approach" and "separate" on its own last answer.
         commanded = np.concatenate([held, vel[n:]])
-        closing = np.maximum(-np.einsum("ij,ij->i", normal, vel[i] - vel[j]),
-                             -np.einsum("ij,ij->i", normal, commanded[i] - commanded[j]))
+        now = -np.einsum("ij,ij->i", normal, vel[i] - vel[j])
+        held_closing = -np.einsum("ij,ij->i", normal, commanded[i] - commanded[j])
+        closing = np.maximum(now, held_closing * np.clip(now / STALL_MPS, 0.0, 1.0))
         obstacle = j >= n
         # Both vehicles brake along the normal, each its share of the change (the lighter in
         # the program the more); the pair brakes as fast as the busier one allows. An
@@ -322,7 +330,7 @@ class SafetyFilter:
         h_dead = np.maximum(dead[i], dead[j])
         room = r - cfg.keep_out_m - np.maximum(closing, 0.0) * h_dead
         bound = np.where(room >= 0.0, np.sqrt(2.0 * b * np.maximum(room, 0.0)),
-                         np.maximum(room / cfg.tick_s, -MAX_SEPARATING_MPS))
+                         np.maximum(room / SEPARATE_S, -MAX_SEPARATING_MPS))
         # Pairs that cannot conflict within the horizon even closing at full speed.
         worst = speed[i] + speed[j]
         relevant = worst > bound
@@ -443,14 +451,12 @@ class SafetyFilter:
         want[:, :2] += side[:, :2] * scale
 
     def _priority(self, obs: FleetObservation) -> np.ndarray:
-        """(N,) each vehicle's weight in the program. Moving vehicles weigh 1, so a pair shares
-        a change evenly; a stalled one weighs up to 1 + ``priority_spread`` by its id, spread
-        by the golden ratio so that neighbours rarely weigh the same: of two vehicles each
-        blocking the other's waypoint, the lighter gives way and the other goes on."""
+        """(N,) each vehicle's weight in the program: 1 to 1 + ``priority_spread`` by its id,
+        spread by the golden ratio so that neighbours rarely weigh the same. The lighter of a
+        pair takes the larger share of a change (and the pair brakes as the busier allows):
+        two vehicles face to face do not both stop."""
         ids = np.asarray(self._ids(obs), dtype=float)
-        speed = np.linalg.norm(np.nan_to_num(np.asarray(obs.velocities, dtype=float)), axis=1)
-        stall = np.clip(1.0 - speed / STALL_MPS, 0.0, 1.0)
-        return 1.0 + self.config.priority_spread * np.mod(ids * GOLDEN, 1.0) * stall
+        return 1.0 + self.config.priority_spread * np.mod(ids * GOLDEN, 1.0)
 
     @staticmethod
     def _brake_fallback(ref: np.ndarray) -> np.ndarray:

@@ -225,6 +225,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     server_bench.add_bench_subcommands(bench_kinds)
     policies_cli.add_bench_subcommands(bench_kinds)
+    from policies import filter_bench
+
+    filter_bench.add_bench_subcommand(bench_kinds)
     from sitl import bench_cli as sitl_bench_cli
 
     sitl_bench_cli.add_bench_subcommands(bench_kinds)
