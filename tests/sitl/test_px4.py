@@ -128,7 +128,12 @@ def test_heartbeat_modes_and_parameters_are_px4s(px4: tuple[Fleet, MavlinkPeer])
 
 def _stream(peer: MavlinkPeer, fleet: Fleet, stop: threading.Event, up_mps: float) -> None:
     """Velocity set-points every 20 ms of wall time (at 8x, 6 Hz of vehicle time)."""
-    mask = 0b0000_1111_1100_0111
+    mask = (
+        M.POSITION_TARGET_TYPEMASK_X_IGNORE | M.POSITION_TARGET_TYPEMASK_Y_IGNORE
+        | M.POSITION_TARGET_TYPEMASK_Z_IGNORE | M.POSITION_TARGET_TYPEMASK_AX_IGNORE
+        | M.POSITION_TARGET_TYPEMASK_AY_IGNORE | M.POSITION_TARGET_TYPEMASK_AZ_IGNORE
+        | M.POSITION_TARGET_TYPEMASK_YAW_IGNORE | M.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
+    )  # fmt: skip
     while not stop.is_set():
         peer.send(peer.mav.set_position_target_local_ned_encode(
             0, 1, 1, M.MAV_FRAME_LOCAL_NED, mask, 0, 0, 0, 1.0, 0.5, -up_mps, 0, 0, 0, 0, 0,
