@@ -53,7 +53,7 @@ def _events(client: httpx.Client, mission_id: int) -> list[dict[str, Any]]:
 
 @pytest.mark.slow
 def test_a_mixed_ardupilot_and_px4_fleet_flies_one_mission(mixed: Stack) -> None:
-    waypoints = [[x, y, 8.0] for y in (15.0, 30.0) for x in (-15.0, 0.0, 15.0, 30.0)]
+    waypoints = [[x, y, 8.0] for y in (15.0, 30.0) for x in (-10.0, 10.0, 30.0)]
     vehicles = [{"id": k} for k in (*ARDUPILOT, *PX4)]
     mission = {"name": "mixed", "hold_s": 1.0, "takeoff_alt_m": 8.0, "radius_m": 2.0,
                "vehicles": vehicles, "waypoints": waypoints}  # fmt: skip

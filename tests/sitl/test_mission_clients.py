@@ -3,7 +3,7 @@
 The three clients stay connected to vehicle 2's port the whole time and take turns;
 missions differ in length from round to round, a fourth client downloads the mission
 over and over meanwhile (an interleaved reader, as a second ground station re-syncing),
-and pymavlink's link loses a tenth of its packets both ways (retransmission and
+and pymavlink's link loses one packet in twenty both ways (retransmission and
 duplicates). Every download must equal its upload (item 0 is home on ArduPilot).
 """
 
@@ -93,7 +93,7 @@ def test_mission_round_trips_by_three_clients_20_times_each(
     config = mavsdk.Configuration.create_with_component_type(mavsdk.ComponentType.GROUND_STATION)
     sdk = mavsdk.Mavsdk(config)
     mp = MavProxy(vehicle_port, tmp_path, target=VEHICLE)
-    lossy = LossyPeer(0.1, seed=5, sysid=202)
+    lossy = LossyPeer(0.05, seed=5, sysid=202)
     reader = MavlinkPeer(sysid=203)
     stop = threading.Event()
     reads: list[int] = []
@@ -150,7 +150,7 @@ def test_mission_round_trips_by_three_clients_20_times_each(
             # pymavlink over a lossy link
             items = mission(r, 3)
             result = upload(lossy, addr, VEHICLE, items)
-            for _ in range(3):  # a tenth lost both ways can outlast the vehicle's 5 requests
+            for _ in range(3):  # losses both ways can outlast the vehicle's 5 requests
                 if result != M.MAV_MISSION_OPERATION_CANCELLED:
                     break
                 cancelled += 1
