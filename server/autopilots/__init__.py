@@ -42,12 +42,26 @@ class FailsafeParams:
         return (*([self.watched] if self.watched else []), self.action, self.timeout)
 
 
+@dataclass(frozen=True)
+class LimitParams:
+    """The flight-envelope parameters the safety filter reads, and their scale to SI."""
+
+    accel: str
+    """Horizontal acceleration limit of guided flight..."""
+    speed: str
+    """...and its horizontal speed cap."""
+    scale: float = 1.0
+    """Multiplier to m/s^2 and m/s (ArduPilot's are in centimetres)."""
+
+
 class Autopilot(Protocol):
     """What the server needs to know of one autopilot family."""
 
     name: str
     """Short name, as the API shows it ("ardupilot", "px4")."""
     failsafe: FailsafeParams
+    limits: LimitParams
+    """What the safety filter reads of the vehicle's braking and speed."""
     setpoints_before_guided: bool
     """The GUIDED role is entered only while set-points stream (PX4's OFFBOARD)."""
     takeoff_role: str

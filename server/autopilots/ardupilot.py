@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from server.autopilots import FailsafeParams
+from server.autopilots import FailsafeParams, LimitParams
 
 COPTER_MODES = {
     number: entry.name.removeprefix("COPTER_MODE_")
@@ -22,6 +22,7 @@ class ArduPilot:
         watched="SYSID_MYGCS", action="FS_GCS_ENABLE", actions={"rtl": 1, "land": 5},
         timeout="FS_GCS_TIMEOUT", timeout_range_s=(2.0, 120.0),
     )  # fmt: skip
+    limits = LimitParams(accel="WPNAV_ACCEL", speed="WPNAV_SPEED", scale=0.01)
     setpoints_before_guided = False
     takeoff_role = "GUIDED"
 

@@ -9,7 +9,7 @@ import struct
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from server.autopilots import FailsafeParams
+from server.autopilots import FailsafeParams, LimitParams
 
 PX4_MODES: dict[str, tuple[int, int, int]] = dict(mavutil.px4_map)
 """PX4 mode name -> (base_mode, main mode, sub mode), pymavlink's table."""
@@ -34,6 +34,7 @@ class Px4:
         watched=None, action="NAV_DLL_ACT", actions={"rtl": 2, "land": 3},
         timeout="COM_DL_LOSS_T", timeout_range_s=(5.0, 300.0),
     )  # fmt: skip
+    limits = LimitParams(accel="MPC_ACC_HOR", speed="MPC_XY_VEL_MAX")
     setpoints_before_guided = True
     takeoff_role = "LOITER"
 

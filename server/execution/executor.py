@@ -347,7 +347,7 @@ class Executor:
         self._event(progress, kind or phase, sysid, None, detail)
 
     async def _read_limits(self, progress: MissionProgress, sysid: int) -> None:
-        """WPNAV_ACCEL and WPNAV_SPEED from the vehicle, for the safety filter's braking.
+        """The vehicle's acceleration and speed limits, for the safety filter's braking.
 
         A vehicle that does not answer keeps the filter's defaults, and the event says so:
         its limits are an assumption of the filter's guarantee, not a reason not to fly.
@@ -355,7 +355,7 @@ class Executor:
         if self.params is None or self.safety is None:
             return
         try:
-            limits = await read_limits(self.params, sysid)
+            limits = await read_limits(self.params, sysid, self.commander.adapter(sysid).limits)
         except CommandError as exc:
             self._event(progress, "limits_unknown", sysid, None,
                         f"{exc}; the safety filter assumes "
@@ -561,7 +561,7 @@ class Executor:
             and s.position[2] >= AVOID_ALT_M
         ]
         unstarted = sum(t.status in ("pending", "waiting") for t in progress.tasks.values())
-        now = self._fleet_time(progress)
+        now, wall = self._fleet_time(progress), time.monotonic()
         limits = [self._limits.get(v.vehicle_id) for v in flying]
         speeds = [v.cruise_speed_mps if lim is None else min(v.cruise_speed_mps, lim.speed_mps)
                   for v, lim in zip(flying, limits, strict=True)]
@@ -572,7 +572,7 @@ class Executor:
             max_speed_mps=np.array(speeds),
             max_accel_mps2=np.array([np.nan if lim is None else lim.accel_mps2
                                      for lim in limits]),
-            telemetry_age_s=np.array([max(0.0, now - s.time_s) for s in states]),
+            telemetry_age_s=np.array([telemetry_age(s, now, wall) for s in states]),
             vehicle_ids=np.array([v.vehicle_id for v in flying]),
             has_target=np.ones(len(flying), dtype=bool),
             attitudes=np.array([s.attitude for s in states]),
@@ -837,6 +837,15 @@ async def cancel_and_wait(tasks: Iterable[asyncio.Task[Any]]) -> None:
         for task in pending:
             task.cancel()
         _, pending = await asyncio.wait(pending, timeout=0.1)
+
+
+def telemetry_age(state: Any, fleet_now: float, wall_now: float) -> float:
+    """How old a vehicle's telemetry is at this tick [s, vehicle time]: behind the fleet's
+    newest clock, or the wall time since it arrived at the vehicle's clock rate, whichever is
+    more (a loaded server or SITL makes the second grow, and the safety filter with it)."""
+    rate = state.recent_clock_rate() or 1.0
+    waited = max(0.0, wall_now - state.position_wall) * rate
+    return max(0.0, fleet_now - state.time_s, waited)
 
 
 def _standoff(
