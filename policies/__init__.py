@@ -2,12 +2,12 @@
 
 The server picks a controller by name and calls it once per control tick
 with the whole fleet (`policies.base.Controller`): ``ppo`` (the server's
-default: the shipped PPO policy's learned correction to ORCA, applied in
-traffic and handed back to ORCA when a conflict is near), ``orca`` (guidance
+default: the shipped PPO policy's learned correction to the guidance law,
+trained behind the safety filter on fleets of up to 50), ``orca`` (guidance
 corrected by reciprocal velocity obstacles), ``guidance`` (straight at the
 waypoint) and ``ppo-shielded`` (the policy's set-points passed through ORCA
-again as a safety shield, to measure what a shield costs a policy that was
-not trained behind one).
+again). Whichever it is, the server passes its set-points through the safety
+filter (`policies.safety`) before they leave.
 Training, evaluation and benchmarks of them live here too; this package
 imports `sitl` and `missions`, never `server`.
 """
@@ -36,7 +36,8 @@ EVAL_CONTROLLERS = REPORT_ORDER + tuple(name + FILTER_SUFFIX for name in REPORT_
 """Every row an evaluation can fly: each controller alone, then behind the filter."""
 
 CONTROLLER_HELP = (
-    "ppo = the shipped learned policy (a correction to ORCA's velocity in traffic); orca = "
+    "ppo = the shipped learned policy (a correction to the guidance law, trained behind the "
+    "safety filter); orca = "
     "guidance corrected by reciprocal velocity obstacles; ppo-shielded = the same policy "
     "with its set-points passed through ORCA again; guidance = straight lines "
     "(see benchmarks/controller); NAME+filter = NAME behind the safety filter, as the server "

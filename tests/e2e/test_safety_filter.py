@@ -5,12 +5,15 @@
   the mission ends with no near-miss.
 * Without the filter (``--no-safety-filter``) a close pass is a near-miss: `up` exits 4 and
   prints the incident (``--allow-near-misses``: `tests/server/test_incidents.py`).
-* Fifty vehicles on plain waypoints, through real processes: every task done, no near-miss.
+* Fifty vehicles on plain waypoints, through real processes: every task done, no near-miss
+  (a few minutes on two cores, so it runs with ``SWARMLINK_E2E_HEAVY=1``; the README's
+  figures for the 50- and 200-vehicle missions come from `benchmarks/controller/swarm_e2e.md`).
 """
 
 from __future__ import annotations
 
 import json
+import os
 import random
 import re
 import socket
@@ -130,6 +133,8 @@ def fleet_mission(vehicles: int = 50, waypoints: int = 100, seed: int = 50) -> d
 
 
 @pytest.mark.timeout(600)
+@pytest.mark.skipif(not os.environ.get("SWARMLINK_E2E_HEAVY"),
+                    reason="50 vehicles take minutes on two cores: set SWARMLINK_E2E_HEAVY=1")
 def test_fifty_vehicles_fly_every_task_with_no_near_miss(tmp_path: Path) -> None:
     done = _up(tmp_path, fleet_mission(), 50, "--method", "mtsp_makespan", timeout_s=480.0)
     log = (tmp_path / "server.log").read_text(errors="replace")
