@@ -11,8 +11,8 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
+from policies import EVAL_CONTROLLERS
 from policies.evaluate import (
-    CONTROLLERS,
     EvalConfig,
     machine_state,
     plot,
@@ -26,7 +26,7 @@ def merge(out: Path, parts_dirs: list[str]) -> int:
     parts = [json.loads((Path(p) / "controller_eval.json").read_text()) for p in parts_dirs]
     runs = [r for p in parts for r in p["runs"]]
     cfg_d = {k: tuple(v) if isinstance(v, list) else v for k, v in parts[0]["config"].items()}
-    ran = [c for c in CONTROLLERS if any(r["controller"] == c for r in runs)]
+    ran = [c for c in EVAL_CONTROLLERS if any(r["controller"] == c for r in runs)]
     cfg = EvalConfig(**{**cfg_d, "controllers": tuple(ran)})
     names = tuple(dict.fromkeys(r["name"] for r in runs))
     every = protocol(replace(cfg, scenarios=names))

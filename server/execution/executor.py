@@ -108,6 +108,9 @@ class Executor:
         self.params = params
         """Reads each vehicle's acceleration and speed limits before it flies (None: defaults)."""
         self._limits: dict[int, VehicleLimits] = {}
+        self._late_s = 0.0
+        """How much longer than one control period the last tick came after the one before
+        [s, vehicle time]: a set-point may be held that much longer, and the filter knows."""
         self.safety = make_safety_filter(settings) if settings.safety_filter else None
         """Every set-point passes it before it is sent (None: off, for evaluation only)."""
         self._follow_stop = asyncio.Event()
@@ -163,6 +166,8 @@ class Executor:
                     self._fail_remaining(progress, "mission timed out")
                     break
                 if now - last_tick >= 1.0 / self.settings.control_hz - 1e-6:
+                    if last_tick > -math.inf:
+                        self._late_s = max(0.0, now - last_tick - 1.0 / self.settings.control_hz)
                     last_tick = now
                     started = time.perf_counter()
                     self._tick(mission, progress)
@@ -572,7 +577,8 @@ class Executor:
             max_speed_mps=np.array(speeds),
             max_accel_mps2=np.array([np.nan if lim is None else lim.accel_mps2
                                      for lim in limits]),
-            telemetry_age_s=np.array([telemetry_age(s, now, wall) for s in states]),
+            telemetry_age_s=np.array([telemetry_age(s, now, wall) + self._late_s
+                                      for s in states]),
             vehicle_ids=np.array([v.vehicle_id for v in flying]),
             has_target=np.ones(len(flying), dtype=bool),
             attitudes=np.array([s.attitude for s in states]),
