@@ -40,10 +40,13 @@ CONTROLLER_HELP = (
     "safety filter); orca = "
     "guidance corrected by reciprocal velocity obstacles; ppo-shielded = the same policy "
     "with its set-points passed through ORCA again; guidance = straight lines "
-    "(see benchmarks/controller); NAME+filter = NAME behind the safety filter, as the server "
-    "flies it"
+    "(see benchmarks/controller)"
 )
 """What the names mean, for every command line that offers them."""
+
+EVAL_CONTROLLER_HELP = CONTROLLER_HELP + "; NAME+filter = NAME behind the safety filter, as the " \
+    "server flies it"
+"""The same for the evaluations, which fly each controller alone and behind the filter."""
 
 
 def make_controller(name: str, near_miss_m: float = 1.5,
@@ -76,5 +79,6 @@ def make_controller(name: str, near_miss_m: float = 1.5,
     raise ValueError(f"unknown controller {name!r}; known: {', '.join(EVAL_CONTROLLERS)}")
 
 
-__all__ = ["CONTROLLERS", "CONTROLLER_HELP", "EVAL_CONTROLLERS", "FILTER_SUFFIX",
-           "PPO_CONTROLLERS", "REPORT_ORDER", "Controller", "FleetObservation", "make_controller"]
+__all__ = ["CONTROLLERS", "CONTROLLER_HELP", "EVAL_CONTROLLERS", "EVAL_CONTROLLER_HELP",
+           "FILTER_SUFFIX", "PPO_CONTROLLERS", "REPORT_ORDER", "Controller", "FleetObservation",
+           "make_controller"]

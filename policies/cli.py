@@ -15,7 +15,7 @@ import signal
 import sys
 from pathlib import Path
 
-from policies import CONTROLLER_HELP, EVAL_CONTROLLERS, REPORT_ORDER
+from policies import CONTROLLER_HELP, EVAL_CONTROLLER_HELP, EVAL_CONTROLLERS, REPORT_ORDER
 
 
 def _command_line(group: str, kind: str, argv: list[str] | None = None) -> str:
@@ -391,7 +391,7 @@ def add_eval_subcommands(kinds: argparse._SubParsersAction) -> None:  # type: ig
         nargs="+",
         default=list(EVAL_CONTROLLERS),
         choices=list(EVAL_CONTROLLERS),
-        help=CONTROLLER_HELP,
+        help=EVAL_CONTROLLER_HELP,
     )
     p.add_argument("--seeds", type=_positive, default=2, help="seeds 0..N-1 per row")
     p.add_argument(

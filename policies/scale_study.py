@@ -22,7 +22,7 @@ from typing import TYPE_CHECKING, Any
 
 from tqdm import tqdm
 
-from policies import CONTROLLER_HELP, EVAL_CONTROLLERS, make_controller
+from policies import EVAL_CONTROLLER_HELP, EVAL_CONTROLLERS, make_controller
 
 if TYPE_CHECKING:
     from policies.scenarios import Scenario
@@ -160,7 +160,7 @@ def add_eval_subcommands(kinds: argparse._SubParsersAction) -> None:  # type: ig
                          formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("--out", default="benchmarks/controller")
     p.add_argument("--controllers", nargs="+", default=list(EVAL_CONTROLLERS),
-                   choices=list(EVAL_CONTROLLERS), help=CONTROLLER_HELP)
+                   choices=list(EVAL_CONTROLLERS), help=EVAL_CONTROLLER_HELP)
     p.add_argument("--sizes", nargs="+", type=int, default=list(SIZES))
     p.add_argument("--seeds", type=int, default=2, help="seeds per row below 100 vehicles")
     p.add_argument("--large-seeds", type=int, default=1,
