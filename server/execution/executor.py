@@ -56,6 +56,8 @@ OCCUPIED_MARGIN_M = 1.0
 AIRBORNE = frozenset({"takeoff", "flying", "returning", "landing"})
 AVOID_ALT_M = 0.5
 """Armed vehicles above this altitude are obstacles for the controller [m]."""
+SAME_TIME_S = 0.15
+"""Telemetry older than this behind the fleet's newest is not used to judge separation [s]."""
 FOLLOW_PERIOD_S = 1.5
 """How often the failsafe timeouts are checked against the vehicles' clock rates [s, wall]."""
 FOLLOW_STOP_S = 5.0
@@ -718,6 +720,16 @@ class Executor:
             state = self.registry.vehicles.get(v.vehicle_id)
             if state is not None and state.position is not None and v.phase in AIRBORNE:
                 airborne[v.vehicle_id] = state.position
+        # Separation is judged at one instant: every position carried to the newest sample's
+        # time along its velocity; a vehicle whose telemetry is older than SAME_TIME_S is left
+        # out of this sample (a fresh position beside a stale one is no distance at all).
+        times = {k: self.registry.vehicles[k].time_s for k in airborne}
+        newest = max(times.values(), default=0.0)
+        airborne = {
+            k: tuple(float(c + dv * (newest - times[k])) for c, dv in
+                     zip(p, self.registry.vehicles[k].velocity, strict=True))
+            for k, p in airborne.items() if newest - times[k] <= SAME_TIME_S
+        }
         if progress.separation is not None:
             phases = {k: progress.vehicles[k].phase for k in airborne}
             for incident in progress.separation.update(airborne, progress.time_s, phases):

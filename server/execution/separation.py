@@ -67,8 +67,9 @@ class SeparationMonitor:
                phases: dict[int, str] | None = None) -> list[Incident]:
         """One sample of the fleet: vehicle id -> position [m; ENU]; returns new incidents."""
         airborne = sorted((k, p) for k, p in positions.items() if p[2] >= AIRBORNE_ALT_M)
+        seen = {k for k, _ in airborne}
         if len(airborne) < 2:
-            self._open.clear()
+            self._close(inside={}, seen=seen)
             return []
         ids = np.array([k for k, _ in airborne])
         pts = np.array([p for _, p in airborne], dtype=float)
@@ -99,10 +100,15 @@ class SeparationMonitor:
             else:
                 self._open[pair] = None
             fresh.append(incident)
-        for pair in list(self._open):
-            if pair not in inside:
-                del self._open[pair]
+        self._close(inside, seen)
         return fresh
+
+    def _close(self, inside: dict[tuple[int, int], object], seen: set[int]) -> None:
+        """End the approaches of pairs seen apart; a pair with a vehicle missing from this
+        sample (telemetry too old to judge) stays as it was."""
+        for pair in list(self._open):
+            if pair not in inside and pair[0] in seen and pair[1] in seen:
+                del self._open[pair]
 
     def summary(self) -> dict[str, object]:
         """JSON-friendly figures (no pair ever airborne together: separation None)."""

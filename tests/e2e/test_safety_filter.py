@@ -50,11 +50,13 @@ one altitude, opposite directions."""
 
 
 def _up(tmp_path: Path, mission: dict[str, Any], vehicles: int, *extra: str,
-        timeout_s: float = 300.0) -> subprocess.CompletedProcess[str]:
+        timeout_s: float = 300.0, speedup: float = 5.0) -> subprocess.CompletedProcess[str]:
+    """`swarmlink up` at ``speedup`` (5, its default: as fast as possible, the server's
+    telemetry age in vehicle time grows with the speed-up past what the filter assumes)."""
     tmp_path.mkdir(parents=True, exist_ok=True)
     path = tmp_path / "mission.json"
     path.write_text(json.dumps(mission))
-    cmd = [sys.executable, "-m", "server", "up", "--mission", str(path), "--speedup", "0",
+    cmd = [sys.executable, "-m", "server", "up", "--mission", str(path), "--speedup", str(speedup),
            "--timeout", str(timeout_s), "--http-port", str(free_port(socket.SOCK_STREAM)),
            "--mavlink-port", str(free_port()), "--gcs-port", str(free_port()),
            "--base-port", str(free_port_block(vehicles)), "--data-dir", str(tmp_path), *extra]

@@ -55,3 +55,11 @@ def test_the_results_table_lists_each_incident_and_the_filter() -> None:
     text = format_results(_view(2))
     assert "safety filter: on, changed set-points on 2 of 10 ticks (3 set-points)" in text
     assert text.count("flying/flying") == 2
+
+
+def test_a_vehicle_missing_from_a_sample_does_not_end_or_repeat_its_approach() -> None:
+    mon = SeparationMonitor(1.5)
+    close = {1: (0.0, 0.0, 10.0), 2: (1.0, 0.0, 10.0), 3: (9.0, 0.0, 10.0)}
+    assert len(mon.update(close, 1.0)) == 1
+    mon.update({1: (0.0, 0.0, 10.0), 3: (9.0, 0.0, 10.0)}, 1.1)  # vehicle 2 too old to judge
+    assert mon.update(close, 1.2) == [] and mon.near_misses == 1
