@@ -341,7 +341,7 @@ class SafetyFilter:
 
     def _accel(self, obs: FleetObservation, total: int) -> np.ndarray:
         accel = np.full(total, self.config.accel_mps2)
-        given = getattr(obs, "max_accel_mps2", None)
+        given = obs.max_accel_mps2
         if given is not None:
             a = np.asarray(given, dtype=float)
             accel[: len(obs)] = np.where(np.isfinite(a) & (a > 0), a, self.config.accel_mps2)
@@ -350,7 +350,7 @@ class SafetyFilter:
     def _dead_time(self, obs: FleetObservation, total: int) -> np.ndarray:
         cfg = self.config
         dead = np.full(total, cfg.latency_s + cfg.tick_s + cfg.response_s)
-        ages = getattr(obs, "telemetry_age_s", None)
+        ages = obs.telemetry_age_s
         if ages is not None:
             a = np.asarray(ages, dtype=float)
             dead[: len(obs)] = np.maximum(dead[: len(obs)],
